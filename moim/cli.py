@@ -1,0 +1,65 @@
+"""The ``moim`` command line: ``moim <command> ...``; ``moim --help`` lists the commands.
+
+Each command lives in its stage's ``cli`` module, which defines ``help`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``. Those modules import heavy libraries
+(JAX, MuJoCo) inside ``run`` so that ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from moim import __version__
+from moim.errors import MoimError
+
+COMMANDS: dict[str, str] = {
+    "extract": "moim.pose.cli",
+    "retarget": "moim.retarget.cli",
+    "inspect": "moim.inspect",
+    "train": "moim.train.cli",
+    "eval": "moim.eval.cli",
+    "run": "moim.pipeline",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="moim",
+        description="Make a robot arm imitate human arm motion (video/mocap -> retarget -> "
+        "PPO in MJX -> evaluation).",
+    )
+    parser.add_argument("--version", action="version", version=f"moim {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith("moim"):
+                continue  # stage not built in this checkout
+            raise
+        p = sub.add_parser(name, help=module.help, description=module.__doc__)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args._run(args) or 0)
+    except MoimError as e:
+        print(f"moim {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"moim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

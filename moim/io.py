@@ -1,0 +1,137 @@
+"""Shared ``.npz`` I/O: atomic writes and strict, schema-checked reads.
+
+Every moim file carries ``format`` (e.g. ``"moim.human_motion"``) and an integer
+``version``; readers reject other formats, unknown versions, missing keys, wrong shapes
+and non-finite numbers, naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moim.errors import InputError
+
+
+def atomic_write(path: str | Path, write_fn) -> Path:
+    """Call ``write_fn(tmp_path)`` then rename into place: no half-written outputs."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write_fn(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_npz(path: str | Path, arrays: Mapping[str, Any]) -> Path:
+    """Write ``arrays`` to ``path`` atomically (uncompressed ``.npz``, no pickles)."""
+
+    def _write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
+
+    return atomic_write(path, _write)
+
+
+def write_json(path: str | Path, obj: Any) -> Path:
+    """Write JSON atomically."""
+
+    def _write(tmp: Path) -> None:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+    return atomic_write(path, _write)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def read_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """Read every array of an ``.npz`` into memory; clear errors for missing/corrupt files."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "file does not exist")
+    if path.is_dir():
+        raise InputError(path, "is a folder, expected an .npz file")
+    if path.stat().st_size == 0:
+        raise InputError(path, "file is empty")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except ValueError as e:  # pickled object arrays
+        raise InputError(path, f"not a plain .npz (object arrays are not accepted): {e}") from None
+    except Exception as e:  # zipfile.BadZipFile, OSError, EOFError...
+        raise InputError(path, f"not a readable .npz file ({type(e).__name__}: {e})") from None
+
+
+def check_format(path: Path, data: Mapping[str, np.ndarray], fmt: str, versions: tuple[int, ...]) -> int:
+    """Check ``format`` and ``version`` keys; return the version."""
+    if "format" not in data:
+        raise InputError(path, f"missing key 'format' (expected a {fmt} file)")
+    got = str(data["format"])
+    if got != fmt:
+        raise InputError(path, f"is a {got!r} file, expected {fmt!r}")
+    if "version" not in data:
+        raise InputError(path, "missing key 'version'")
+    version = int(data["version"])
+    if version not in versions:
+        raise InputError(path, f"unknown {fmt} version {version}; this moim reads {list(versions)}")
+    return version
+
+
+def require(path: Path, data: Mapping[str, np.ndarray], key: str) -> np.ndarray:
+    """Return ``data[key]`` or raise an error naming the file and the key."""
+    if key not in data:
+        raise InputError(path, f"missing key {key!r} (has: {', '.join(sorted(data))})")
+    return data[key]
+
+
+def check_array(
+    path: Path,
+    name: str,
+    arr: np.ndarray,
+    shape: tuple[int | None, ...],
+    *,
+    finite: bool = True,
+    allow_nan: bool = False,
+) -> np.ndarray:
+    """Check dtype (numeric), shape (``None`` = any) and finiteness of one array."""
+    arr = np.asarray(arr)
+    if not np.issubdtype(arr.dtype, np.number) and arr.dtype != np.bool_:
+        raise InputError(path, f"{name!r} must be numeric, got dtype {arr.dtype}")
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)):
+        want = "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
+        raise InputError(path, f"{name!r} has shape {arr.shape}, expected {want}")
+    if finite and arr.dtype != np.bool_:
+        bad = ~np.isfinite(arr) if not allow_nan else np.isinf(arr)
+        if bad.any():
+            rows = np.unique(np.nonzero(bad)[0])
+            what = "infinite" if allow_nan else "NaN/infinite"
+            raise InputError(
+                path, f"{name!r} has {what} values in {rows.size} rows (first: {rows[:5].tolist()})"
+            )
+    return arr
+
+
+def json_field(data: Mapping[str, np.ndarray], key: str, default: Any = None) -> Any:
+    """Decode a JSON string stored as a 0-d array (settings, quality reports)."""
+    if key not in data:
+        return default
+    return json.loads(str(data[key]))

@@ -1,0 +1,74 @@
+"""Rollout: what the robot did while imitating a reference, row-aligned with the reference.
+
+Produced by the environment's rollout (``moim.envs``), consumed by the metrics
+(``moim.eval``). Saved as ``.npz`` (``format = "moim.rollout"``, ``version = 1``) with the
+fields below as keys (``reward/<name>`` for reward terms). Row ``t`` holds the robot state
+after control step ``t`` and the reference frame it was asked to match at that moment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from moim.io import check_array, check_format, read_npz, require, save_npz
+
+FORMAT = "moim.rollout"
+VERSION = 1
+_ARRAYS = ("qpos", "qvel", "torque", "torque_limit", "site_pos", "link_pos", "ref_qpos",
+           "ref_qvel", "ref_site_pos", "ref_link_pos")
+
+
+@dataclass
+class Rollout:
+    dt: float  # control period [s]
+    qpos: np.ndarray  # (T, J) robot joint angles [rad]
+    qvel: np.ndarray  # (T, J) robot joint velocities [rad/s]
+    torque: np.ndarray  # (T, J) actuator torques [N m]
+    torque_limit: np.ndarray  # (J,) [N m]
+    site_pos: np.ndarray  # (T, 4, 3) robot shoulder, elbow, wrist, ee [m], base frame
+    link_pos: np.ndarray  # (T, L, 3) robot link origins [m], base frame
+    ref_qpos: np.ndarray  # (T, J) reference joint angles [rad] for the same rows
+    ref_qvel: np.ndarray  # (T, J) [rad/s]
+    ref_site_pos: np.ndarray  # (T, 4, 3) [m]
+    ref_link_pos: np.ndarray  # (T, L, 3) [m]
+    reward_terms: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (T,)
+    meta: dict[str, Any] = field(default_factory=dict)  # policy, reference name, config
+
+    def __post_init__(self) -> None:
+        p = Path("<Rollout>")
+        t, j = np.shape(self.qpos)
+        n_links = np.shape(self.link_pos)[1]
+        shapes = {"qpos": (t, j), "qvel": (t, j), "torque": (t, j), "torque_limit": (j,),
+                  "site_pos": (t, 4, 3), "link_pos": (t, n_links, 3), "ref_qpos": (t, j),
+                  "ref_qvel": (t, j), "ref_site_pos": (t, 4, 3), "ref_link_pos": (t, n_links, 3)}
+        for name, shape in shapes.items():
+            setattr(self, name, check_array(p, name, np.asarray(getattr(self, name), np.float64), shape))
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.qpos.shape[0])
+
+    def save(self, path: str | Path) -> Path:
+        import json
+
+        arrays: dict[str, Any] = {"format": FORMAT, "version": VERSION, "dt": self.dt,
+                                  "meta": json.dumps(self.meta, default=str)}
+        arrays.update({k: getattr(self, k) for k in _ARRAYS})
+        arrays.update({f"reward/{k}": np.asarray(v) for k, v in self.reward_terms.items()})
+        return save_npz(path, arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Rollout:
+        import json
+
+        path = Path(path)
+        data = read_npz(path)
+        check_format(path, data, FORMAT, (VERSION,))
+        kw = {k: require(path, data, k) for k in _ARRAYS}
+        terms = {k.split("/", 1)[1]: data[k] for k in data if k.startswith("reward/")}
+        return cls(dt=float(require(path, data, "dt")), reward_terms=terms,
+                   meta=json.loads(str(data.get("meta", "{}"))), **kw)
