@@ -201,7 +201,8 @@ URDF_RANGES: list[list[float]] = []
 def robot_xml(urdf: dict, *, primitive: bool) -> ET.Element:
     name = "iiwa14_mjx" if primitive else "iiwa14"
     root = ET.Element("mujoco", model=name)
-    ET.SubElement(root, "compiler", angle="radian", meshdir="meshes", autolimits="true")
+    ET.SubElement(root, "compiler", angle="radian", meshdir="meshes", autolimits="true",
+                  inertiafromgeom="false")
     opt = ET.SubElement(root, "option", timestep=f"{TIMESTEP:.12g}", integrator="implicitfast")
     if primitive:
         ET.SubElement(opt, "flag", contact="disable")

@@ -1,0 +1,81 @@
+# moim — the commands the README names. `make help` lists them.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.moim-installed
+OUT ?= out/sample
+# Debian packages for offscreen rendering (MUJOCO_GL=egl) of evaluation videos.
+APT_PACKAGES := libegl1 libegl-mesa0 libgl1
+
+.PHONY: help setup system-packages demo retarget train eval test test-all lint typecheck assets-check bench clean
+
+help:
+	@echo "make demo       set up (.venv) and run the main job on the bundled sample:"
+	@echo "                retarget -> train (CPU default, <= 15 min) -> evaluate -> $(OUT)/"
+	@echo "make test       run the test suite (CPU, no GPU needed)"
+	@echo "make setup      create .venv with moim, its pinned dependencies and the dev/video extras"
+	@echo "make retarget   retarget the bundled sample to $(OUT)/reference.npz"
+	@echo "make train      python -m moim.train (defaults: bundled sample, GPU if present)"
+	@echo "make eval       python -m moim.eval (defaults: shipped policy, bundled sample)"
+	@echo "make lint       ruff check + ruff format --check + pyright"
+	@echo "make bench      the CPU benchmarks (numbers go to BENCHMARKS.md)"
+
+$(STAMP): pyproject.toml requirements.lock
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -c requirements.lock -e ".[dev,video]"
+	# mediapipe pulls opencv-contrib-python (a GUI build needing libGL); both wheels ship cv2/.
+	# Re-install the headless build over it so `import cv2` needs no GUI libraries.
+	$(BIN)/python -m pip install -q --no-deps --force-reinstall \
+	    "opencv-python-headless==$$(grep -i '^opencv-python-headless==' requirements.lock | cut -d= -f3)"
+	$(BIN)/python -m pip check
+	touch $(STAMP)
+
+setup: $(STAMP) system-packages
+
+# Rendering needs EGL + Mesa; install them when we can (root with apt), else say how.
+system-packages:
+	@if $(BIN)/python -c "import ctypes.util,sys; sys.exit(0 if ctypes.util.find_library('EGL') else 1)"; then \
+	    true; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing $(APT_PACKAGES) for offscreen rendering"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(APT_PACKAGES) >/dev/null; \
+	else \
+	    echo "note: videos need EGL; install: sudo apt-get install $(APT_PACKAGES)"; \
+	fi
+
+demo: setup
+	$(BIN)/moim run data/samples/seed/sample_video_h36m17_3d.npz --out $(OUT)
+
+retarget: setup
+	$(BIN)/moim retarget data/samples/seed/sample_video_h36m17_3d.npz -o $(OUT)/reference.npz
+
+train: setup
+	$(BIN)/python -m moim.train $(ARGS)
+
+eval: setup
+	$(BIN)/python -m moim.eval $(ARGS)
+
+# The README's test command. Slow tests (tiny PPO runs) are included: the whole suite
+# stays under ~10 minutes on a 2-core CPU.
+test: setup
+	$(BIN)/python -m pytest
+
+test-fast: setup
+	$(BIN)/python -m pytest -m "not slow"
+
+lint: setup
+	$(BIN)/ruff check moim tests tools benchmarks
+	$(BIN)/ruff format --check moim tests tools benchmarks
+	$(BIN)/pyright
+
+assets-check: setup
+	$(BIN)/python tools/convert_iiwa_urdf.py --check
+
+bench: setup
+	$(BIN)/python benchmarks/bench_retarget.py
+	$(BIN)/python benchmarks/bench_env.py
+
+clean:
+	rm -rf $(VENV) out runs .pytest_cache .ruff_cache
