@@ -54,11 +54,15 @@ def apply_overrides(cfg: ConfigDict, overrides: Iterable[str] | dict[str, Any]) 
         parts = key.split(".")
         for part in parts[:-1]:
             if part not in node or not isinstance(node[part], ConfigDict):
-                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(flat_keys(cfg))}")
+                raise ConfigError(
+                    f"unknown config key {key!r}; valid keys: {', '.join(flat_keys(cfg))}"
+                )
             node = node[part]
         leaf = parts[-1]
         if leaf not in node:
-            raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(flat_keys(cfg))}")
+            raise ConfigError(
+                f"unknown config key {key!r}; valid keys: {', '.join(flat_keys(cfg))}"
+            )
         old = node[leaf]
         if isinstance(old, ConfigDict):
             raise ConfigError(f"{key!r} is a group, not a value; set one of its keys")

@@ -81,7 +81,9 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
         raise InputError(path, f"not a readable .npz file ({type(e).__name__}: {e})") from None
 
 
-def check_format(path: Path, data: Mapping[str, np.ndarray], fmt: str, versions: tuple[int, ...]) -> int:
+def check_format(
+    path: Path, data: Mapping[str, np.ndarray], fmt: str, versions: tuple[int, ...]
+) -> int:
     """Check ``format`` and ``version`` keys; return the version."""
     if "format" not in data:
         raise InputError(path, f"missing key 'format' (expected a {fmt} file)")
@@ -116,7 +118,9 @@ def check_array(
     arr = np.asarray(arr)
     if not np.issubdtype(arr.dtype, np.number) and arr.dtype != np.bool_:
         raise InputError(path, f"{name!r} must be numeric, got dtype {arr.dtype}")
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)):
+    if arr.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)
+    ):
         want = "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
         raise InputError(path, f"{name!r} has shape {arr.shape}, expected {want}")
     if finite and arr.dtype != np.bool_:

@@ -90,7 +90,9 @@ def _urdf_fk(q: np.ndarray) -> np.ndarray:
     for qi, j in zip(q, root.findall("joint"), strict=True):
         o = j.find("origin")
         step = np.eye(4)
-        step[:3, :3] = Rotation.from_euler("xyz", [float(x) for x in o.get("rpy").split()]).as_matrix()
+        step[:3, :3] = Rotation.from_euler(
+            "xyz", [float(x) for x in o.get("rpy").split()]
+        ).as_matrix()
         step[:3, 3] = [float(x) for x in o.get("xyz").split()]
         rot = np.eye(4)
         axis = np.array([float(x) for x in j.find("axis").get("xyz").split()])
@@ -116,8 +118,12 @@ def test_committed_assets_match_the_converter():
 
     from moim.paths import REPO_ROOT
 
-    out = subprocess.run([sys.executable, "tools/convert_iiwa_urdf.py", "--check"], cwd=REPO_ROOT,
-                         capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "tools/convert_iiwa_urdf.py", "--check"],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
 
 

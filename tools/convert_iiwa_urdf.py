@@ -102,7 +102,11 @@ def quat_wxyz(rpy) -> list[float]:
 
 def add_inertial(body: ET.Element, link: dict) -> None:
     ET.SubElement(
-        body, "inertial", pos=fmt(link["com"]), mass=fmt(link["mass"]), diaginertia=fmt(link["diag"])
+        body,
+        "inertial",
+        pos=fmt(link["com"]),
+        mass=fmt(link["mass"]),
+        diaginertia=fmt(link["diag"]),
     )
 
 
@@ -137,42 +141,96 @@ def build_chain(parent: ET.Element, urdf: dict, *, prefix: str, kind: str) -> No
         rgba = "0.2 0.4 1 0.5" if kind == "ghost" else "0.1 0.8 0.1 0.6"
         for site, (sbody, spos) in SITES.items():
             if sbody == f"link{n}":
-                ET.SubElement(child, "site", name=f"{prefix}{site}", pos=fmt(spos), size="0.012",
-                              rgba=rgba, group="4")
+                ET.SubElement(
+                    child,
+                    "site",
+                    name=f"{prefix}{site}",
+                    pos=fmt(spos),
+                    size="0.012",
+                    rgba=rgba,
+                    group="4",
+                )
         body = child
 
 
 def add_geoms(body: ET.Element, link: dict, n: int, next_origin, *, prefix: str, kind: str) -> None:
     mesh = f"link_{n}"
     if kind == "mesh":
-        ET.SubElement(body, "geom", name=f"{prefix}link{n}_visual", mesh=f"{mesh}_visual",
-                      **{"class": "visual"}, material="orange" if n in (2, 4, 6) else "grey")
-        ET.SubElement(body, "geom", name=f"{prefix}link{n}_collision", mesh=f"{mesh}_collision",
-                      **{"class": "collision"})
+        ET.SubElement(
+            body,
+            "geom",
+            name=f"{prefix}link{n}_visual",
+            mesh=f"{mesh}_visual",
+            **{"class": "visual"},
+            material="orange" if n in (2, 4, 6) else "grey",
+        )
+        ET.SubElement(
+            body,
+            "geom",
+            name=f"{prefix}link{n}_collision",
+            mesh=f"{mesh}_collision",
+            **{"class": "collision"},
+        )
     elif kind == "ghost":
-        ET.SubElement(body, "geom", name=f"{prefix}link{n}_visual", mesh=f"{mesh}_visual",
-                      **{"class": "ghost"})
+        ET.SubElement(
+            body,
+            "geom",
+            name=f"{prefix}link{n}_visual",
+            mesh=f"{mesh}_visual",
+            **{"class": "ghost"},
+        )
     else:  # primitive capsule from this body origin to the next joint origin
         a = np.zeros(3)
         b = np.asarray(next_origin, float)
         if np.linalg.norm(b - a) < 1e-6:
-            ET.SubElement(body, "geom", type="sphere", size=fmt(CAPSULE_RADIUS[n]),
-                          **{"class": "primitive"})
+            ET.SubElement(
+                body, "geom", type="sphere", size=fmt(CAPSULE_RADIUS[n]), **{"class": "primitive"}
+            )
         else:
-            ET.SubElement(body, "geom", type="capsule", size=fmt(CAPSULE_RADIUS[n]),
-                          fromto=fmt(np.concatenate([a, b])), **{"class": "primitive"})
+            ET.SubElement(
+                body,
+                "geom",
+                type="capsule",
+                size=fmt(CAPSULE_RADIUS[n]),
+                fromto=fmt(np.concatenate([a, b])),
+                **{"class": "primitive"},
+            )
 
 
 def defaults(root: ET.Element) -> None:
     d = ET.SubElement(root, "default")
-    ET.SubElement(ET.SubElement(d, "default", **{"class": "visual"}), "geom", type="mesh",
-                  contype="0", conaffinity="0", group="2")
-    ET.SubElement(ET.SubElement(d, "default", **{"class": "collision"}), "geom", type="mesh",
-                  group="3", rgba="0.5 0.5 0.5 0.3")
-    ET.SubElement(ET.SubElement(d, "default", **{"class": "ghost"}), "geom", type="mesh",
-                  contype="0", conaffinity="0", group="1", rgba="0.3 0.6 1.0 0.35")
-    ET.SubElement(ET.SubElement(d, "default", **{"class": "primitive"}), "geom", contype="0",
-                  conaffinity="0", group="2", rgba="1 0.42 0.04 1")
+    ET.SubElement(
+        ET.SubElement(d, "default", **{"class": "visual"}),
+        "geom",
+        type="mesh",
+        contype="0",
+        conaffinity="0",
+        group="2",
+    )
+    ET.SubElement(
+        ET.SubElement(d, "default", **{"class": "collision"}),
+        "geom",
+        type="mesh",
+        group="3",
+        rgba="0.5 0.5 0.5 0.3",
+    )
+    ET.SubElement(
+        ET.SubElement(d, "default", **{"class": "ghost"}),
+        "geom",
+        type="mesh",
+        contype="0",
+        conaffinity="0",
+        group="1",
+        rgba="0.3 0.6 1.0 0.35",
+    )
+    ET.SubElement(
+        ET.SubElement(d, "default", **{"class": "primitive"}),
+        "geom",
+        contype="0",
+        conaffinity="0",
+        group="2",
+        rgba="1 0.42 0.04 1",
+    )
 
 
 def assets(root: ET.Element, meshdir_rel: str, *, collision: bool) -> None:
@@ -190,9 +248,16 @@ def actuators(root: ET.Element, prefix: str = "") -> None:
     for k in range(7):
         n = k + 1
         lo, hi = URDF_RANGES[k]
-        ET.SubElement(act, "position", name=f"{prefix}actuator{n}", joint=f"{prefix}joint{n}",
-                      kp=fmt(KP[k]), kv=fmt(KV[k]), ctrlrange=f"{lo:.12g} {hi:.12g}",
-                      forcerange=f"{-TORQUE_LIMITS_NM[k]:.12g} {TORQUE_LIMITS_NM[k]:.12g}")
+        ET.SubElement(
+            act,
+            "position",
+            name=f"{prefix}actuator{n}",
+            joint=f"{prefix}joint{n}",
+            kp=fmt(KP[k]),
+            kv=fmt(KV[k]),
+            ctrlrange=f"{lo:.12g} {hi:.12g}",
+            forcerange=f"{-TORQUE_LIMITS_NM[k]:.12g} {TORQUE_LIMITS_NM[k]:.12g}",
+        )
 
 
 URDF_RANGES: list[list[float]] = []
@@ -201,8 +266,14 @@ URDF_RANGES: list[list[float]] = []
 def robot_xml(urdf: dict, *, primitive: bool) -> ET.Element:
     name = "iiwa14_mjx" if primitive else "iiwa14"
     root = ET.Element("mujoco", model=name)
-    ET.SubElement(root, "compiler", angle="radian", meshdir="meshes", autolimits="true",
-                  inertiafromgeom="false")
+    ET.SubElement(
+        root,
+        "compiler",
+        angle="radian",
+        meshdir="meshes",
+        autolimits="true",
+        inertiafromgeom="false",
+    )
     opt = ET.SubElement(root, "option", timestep=f"{TIMESTEP:.12g}", integrator="implicitfast")
     if primitive:
         ET.SubElement(opt, "flag", contact="disable")
@@ -233,17 +304,44 @@ def scene_xml() -> ET.Element:
     ET.SubElement(vis, "headlight", diffuse="0.6 0.6 0.6", ambient="0.3 0.3 0.3", specular="0 0 0")
     ET.SubElement(vis, "global", azimuth="150", elevation="-20", offwidth="1280", offheight="720")
     a = ET.SubElement(root, "asset")
-    ET.SubElement(a, "texture", type="skybox", builtin="gradient", rgb1="0.3 0.5 0.7",
-                  rgb2="0 0 0", width="512", height="3072")
-    ET.SubElement(a, "texture", type="2d", name="groundplane", builtin="checker", mark="edge",
-                  rgb1="0.2 0.3 0.4", rgb2="0.1 0.2 0.3", markrgb="0.8 0.8 0.8", width="300",
-                  height="300")
-    ET.SubElement(a, "material", name="groundplane", texture="groundplane", texuniform="true",
-                  texrepeat="5 5", reflectance="0.2")
+    ET.SubElement(
+        a,
+        "texture",
+        type="skybox",
+        builtin="gradient",
+        rgb1="0.3 0.5 0.7",
+        rgb2="0 0 0",
+        width="512",
+        height="3072",
+    )
+    ET.SubElement(
+        a,
+        "texture",
+        type="2d",
+        name="groundplane",
+        builtin="checker",
+        mark="edge",
+        rgb1="0.2 0.3 0.4",
+        rgb2="0.1 0.2 0.3",
+        markrgb="0.8 0.8 0.8",
+        width="300",
+        height="300",
+    )
+    ET.SubElement(
+        a,
+        "material",
+        name="groundplane",
+        texture="groundplane",
+        texuniform="true",
+        texrepeat="5 5",
+        reflectance="0.2",
+    )
     wb = ET.SubElement(root, "worldbody")
     ET.SubElement(wb, "light", pos="0 0 3", dir="0 0 -1", directional="true")
     ET.SubElement(wb, "geom", name="floor", size="0 0 0.05", type="plane", material="groundplane")
-    ET.SubElement(wb, "camera", name="front", pos="2.4 -1.6 1.5", xyaxes="0.55 0.83 0 -0.3 0.2 0.93")
+    ET.SubElement(
+        wb, "camera", name="front", pos="2.4 -1.6 1.5", xyaxes="0.55 0.83 0 -0.3 0.2 0.93"
+    )
     ET.SubElement(wb, "camera", name="side", pos="0.2 -2.6 0.9", xyaxes="1 0 0 0 0.15 1")
     return root
 

@@ -18,8 +18,18 @@ from moim.io import check_array, check_format, read_npz, require, save_npz
 
 FORMAT = "moim.rollout"
 VERSION = 1
-_ARRAYS = ("qpos", "qvel", "torque", "torque_limit", "site_pos", "link_pos", "ref_qpos",
-           "ref_qvel", "ref_site_pos", "ref_link_pos")
+_ARRAYS = (
+    "qpos",
+    "qvel",
+    "torque",
+    "torque_limit",
+    "site_pos",
+    "link_pos",
+    "ref_qpos",
+    "ref_qvel",
+    "ref_site_pos",
+    "ref_link_pos",
+)
 
 
 @dataclass
@@ -42,11 +52,22 @@ class Rollout:
         p = Path("<Rollout>")
         t, j = np.shape(self.qpos)
         n_links = np.shape(self.link_pos)[1]
-        shapes = {"qpos": (t, j), "qvel": (t, j), "torque": (t, j), "torque_limit": (j,),
-                  "site_pos": (t, 4, 3), "link_pos": (t, n_links, 3), "ref_qpos": (t, j),
-                  "ref_qvel": (t, j), "ref_site_pos": (t, 4, 3), "ref_link_pos": (t, n_links, 3)}
+        shapes = {
+            "qpos": (t, j),
+            "qvel": (t, j),
+            "torque": (t, j),
+            "torque_limit": (j,),
+            "site_pos": (t, 4, 3),
+            "link_pos": (t, n_links, 3),
+            "ref_qpos": (t, j),
+            "ref_qvel": (t, j),
+            "ref_site_pos": (t, 4, 3),
+            "ref_link_pos": (t, n_links, 3),
+        }
         for name, shape in shapes.items():
-            setattr(self, name, check_array(p, name, np.asarray(getattr(self, name), np.float64), shape))
+            setattr(
+                self, name, check_array(p, name, np.asarray(getattr(self, name), np.float64), shape)
+            )
 
     @property
     def num_steps(self) -> int:
@@ -55,8 +76,12 @@ class Rollout:
     def save(self, path: str | Path) -> Path:
         import json
 
-        arrays: dict[str, Any] = {"format": FORMAT, "version": VERSION, "dt": self.dt,
-                                  "meta": json.dumps(self.meta, default=str)}
+        arrays: dict[str, Any] = {
+            "format": FORMAT,
+            "version": VERSION,
+            "dt": self.dt,
+            "meta": json.dumps(self.meta, default=str),
+        }
         arrays.update({k: getattr(self, k) for k in _ARRAYS})
         arrays.update({f"reward/{k}": np.asarray(v) for k, v in self.reward_terms.items()})
         return save_npz(path, arrays)
@@ -70,5 +95,9 @@ class Rollout:
         check_format(path, data, FORMAT, (VERSION,))
         kw = {k: require(path, data, k) for k in _ARRAYS}
         terms = {k.split("/", 1)[1]: data[k] for k in data if k.startswith("reward/")}
-        return cls(dt=float(require(path, data, "dt")), reward_terms=terms,
-                   meta=json.loads(str(data.get("meta", "{}"))), **kw)
+        return cls(
+            dt=float(require(path, data, "dt")),
+            reward_terms=terms,
+            meta=json.loads(str(data.get("meta", "{}"))),
+            **kw,
+        )

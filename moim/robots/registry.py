@@ -62,8 +62,18 @@ def _load_spec(path: Path) -> RobotSpec:
         raw = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise InputError(path, f"cannot read robot description: {e}") from None
-    need = ("name", "mjcf", "joints", "actuators", "joint_limits_rad", "velocity_limits_deg_s",
-            "torque_limits_nm", "sites", "link_bodies", "link_lengths_m")
+    need = (
+        "name",
+        "mjcf",
+        "joints",
+        "actuators",
+        "joint_limits_rad",
+        "velocity_limits_deg_s",
+        "torque_limits_nm",
+        "sites",
+        "link_bodies",
+        "link_lengths_m",
+    )
     missing = [k for k in need if k not in raw]
     if missing:
         raise InputError(path, f"robot description lacks keys {missing}")
@@ -108,7 +118,9 @@ def _registry(assets_dir: Path = ASSETS_DIR) -> dict[str, RobotSpec]:
     for f in sorted(assets_dir.glob("*/robot.json")):
         spec = _load_spec(f)
         if spec.name in robots:
-            raise InputError(f, f"robot name {spec.name!r} already defined in {robots[spec.name].folder}")
+            raise InputError(
+                f, f"robot name {spec.name!r} already defined in {robots[spec.name].folder}"
+            )
         robots[spec.name] = spec
     return robots
 

@@ -52,7 +52,9 @@ def detect_format(path: str | Path) -> str:
             f"cannot tell the format of this .npz (keys: {', '.join(sorted(data)) or 'none'}); "
             f"pass --format, one of: {', '.join(LOADERS)}",
         )
-    raise InputError(path, f"unknown file type {suffix!r}; pass --format, one of: {', '.join(LOADERS)}")
+    raise InputError(
+        path, f"unknown file type {suffix!r}; pass --format, one of: {', '.join(LOADERS)}"
+    )
 
 
 def load_motion(path: str | Path, format: str | None = None, arm: str = "right") -> HumanMotion:

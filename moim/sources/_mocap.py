@@ -50,7 +50,10 @@ def segment_lengths(points: np.ndarray) -> dict[str, dict[str, float]]:
     seg = np.linalg.norm(np.diff(points, axis=1), axis=-1)  # (T, 3)
     names = ("thorax_shoulder", "upper_arm", "forearm")
     return {
-        n: {"mean": round(float(np.nanmean(seg[:, i])), 5), "std": round(float(np.nanstd(seg[:, i])), 5)}
+        n: {
+            "mean": round(float(np.nanmean(seg[:, i])), 5),
+            "std": round(float(np.nanstd(seg[:, i])), 5),
+        }
         for i, n in enumerate(names)
     }
 
@@ -82,7 +85,8 @@ def check_finite_frames(path: Path, values: np.ndarray, what: str) -> None:
     if bad.any():
         rows = np.flatnonzero(bad)
         raise InputError(
-            path, f"{what} has NaN/infinite values in {rows.size} frames (first: {rows[:5].tolist()})"
+            path,
+            f"{what} has NaN/infinite values in {rows.size} frames (first: {rows[:5].tolist()})",
         )
 
 

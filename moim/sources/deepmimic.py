@@ -86,9 +86,17 @@ def parse_urdf_joints(path: Path, scale: float = URDF_SCALE) -> dict[str, UrdfJo
         parent, child = j.find("parent"), j.find("child")
         if parent is None or child is None:
             raise InputError(path, f"joint {j.get('name')!r} lacks <parent> or <child>")
-        xyz = [0.0] * 3 if origin is None else [float(v) for v in origin.get("xyz", "0 0 0").split()]
-        rpy = [0.0] * 3 if origin is None else [float(v) for v in origin.get("rpy", "0 0 0").split()]
-        ax = [1.0, 0.0, 0.0] if axis is None else [float(v) for v in axis.get("xyz", "1 0 0").split()]
+        xyz = (
+            [0.0] * 3 if origin is None else [float(v) for v in origin.get("xyz", "0 0 0").split()]
+        )
+        rpy = (
+            [0.0] * 3 if origin is None else [float(v) for v in origin.get("rpy", "0 0 0").split()]
+        )
+        ax = (
+            [1.0, 0.0, 0.0]
+            if axis is None
+            else [float(v) for v in axis.get("xyz", "1 0 0").split()]
+        )
         name = str(j.get("name"))
         joints[name] = UrdfJoint(
             name=name,
@@ -114,7 +122,9 @@ def read_clip(path: Path) -> tuple[np.ndarray, object]:
         raise InputError(path, f"not a DeepMimic clip: not valid JSON ({e})") from None
     if not isinstance(data, dict) or "Frames" not in data:
         got = sorted(data) if isinstance(data, dict) else type(data).__name__
-        raise InputError(path, f"not a DeepMimic clip: expected a JSON object with 'Frames', got {got}")
+        raise InputError(
+            path, f"not a DeepMimic clip: expected a JSON object with 'Frames', got {got}"
+        )
     rows = data["Frames"]
     if not isinstance(rows, list) or len(rows) < 2:
         raise InputError(path, "'Frames' must be a list of at least 2 frames")
@@ -211,7 +221,9 @@ def load_deepmimic(path: Path, arm: str, urdf: Path | None = None) -> HumanMotio
         "axes": "clip y-up -> z-up by (x, y, z) -> (x, -z, y); humanoid faces +x",
         "urdf": str(urdf),
         "urdf_scale": URDF_SCALE,
-        "points_from": dict(zip(("thorax", "shoulder", "elbow", "wrist"), ARM_JOINTS[arm], strict=True)),
+        "points_from": dict(
+            zip(("thorax", "shoulder", "elbow", "wrist"), ARM_JOINTS[arm], strict=True)
+        ),
         "frame_duration_s": dt,
         "loop": loop if isinstance(loop, str | int | float | bool) else None,
         "segment_length_m": segment_lengths(points),

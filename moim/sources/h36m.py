@@ -17,8 +17,23 @@ from moim.io import read_npz
 from moim.motion.human import HumanMotion
 
 H36M_JOINTS = (
-    "pelvis", "r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle", "spine", "thorax",
-    "neck", "head", "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist",
+    "pelvis",
+    "r_hip",
+    "r_knee",
+    "r_ankle",
+    "l_hip",
+    "l_knee",
+    "l_ankle",
+    "spine",
+    "thorax",
+    "neck",
+    "head",
+    "l_shoulder",
+    "l_elbow",
+    "l_wrist",
+    "r_shoulder",
+    "r_elbow",
+    "r_wrist",
 )
 # Arm chain [thorax, shoulder, elbow, wrist] per arm (FACTS step 2: [8, 14, 15, 16] for right).
 ARM_INDICES = {"right": (8, 14, 15, 16), "left": (8, 11, 12, 13)}
@@ -27,8 +42,14 @@ DEFAULT_FPS = 30.0
 
 
 def arm_from_h36m(
-    joints: np.ndarray, arm: str, *, fps: float, source: str, source_format: str = "h36m",
-    confidence17: np.ndarray | None = None, notes: dict | None = None,
+    joints: np.ndarray,
+    arm: str,
+    *,
+    fps: float,
+    source: str,
+    source_format: str = "h36m",
+    confidence17: np.ndarray | None = None,
+    notes: dict | None = None,
 ) -> HumanMotion:
     """Build a HumanMotion from (T, 17, 3) Human3.6M joints [m], z up."""
     idx = list(ARM_INDICES[arm])
@@ -49,7 +70,9 @@ def arm_from_h36m(
 def load_h36m(path: Path, arm: str, fps: float = DEFAULT_FPS) -> HumanMotion:
     data = read_npz(path)
     if "reconstruction" not in data:
-        raise InputError(path, f"no key 'reconstruction' (has: {', '.join(sorted(data)) or 'none'})")
+        raise InputError(
+            path, f"no key 'reconstruction' (has: {', '.join(sorted(data)) or 'none'})"
+        )
     rec = np.asarray(data["reconstruction"])
     if rec.ndim == 4 and rec.shape[0] == 1:  # (1, T, 17, 3) as some lifters write
         rec = rec[0]

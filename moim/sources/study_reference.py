@@ -26,8 +26,9 @@ from moim.robots.kinematics import Kinematics
 STUDY_CONTROL_DT = 20.0 / 240.0  # [s] 20 PyBullet steps of 1/240 s per action
 
 
-def load_study_reference(path: str | Path, *, clip_to_limits: bool = True,
-                         robot: str = "iiwa14") -> ReferenceMotion:
+def load_study_reference(
+    path: str | Path, *, clip_to_limits: bool = True, robot: str = "iiwa14"
+) -> ReferenceMotion:
     path = Path(path)
     data = read_npz(path)
     if "qpos" not in data:
