@@ -1,0 +1,74 @@
+"""``moim retarget INPUT -o OUT.npz``: human arm motion -> robot reference motion.
+
+The input format is detected from the file (``--format`` overrides it). ``--mode faithful``
+is the study's method, ``--mode improved`` (default) moim's whole-arm retargeting. Settings
+are changed with ``--set key=value`` (repeatable; see ``moim.retarget.settings``), e.g.
+``--set smoothing.cutoff_hz=4 --set timing.dt=0.01``; every setting used is stored in the
+output, with the quality report, which is also printed. On any error nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+help = "retarget human arm motion (video pose, mocap) onto the robot -> reference .npz"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", type=Path, help="human motion file (.npz, .txt DeepMimic, .bvh, .c3d)")
+    p.add_argument(
+        "-o", "--output", type=Path, required=True, help="reference motion .npz to write"
+    )
+    p.add_argument(
+        "--arm", choices=("right", "left"), default="right", help="which arm (default right)"
+    )
+    p.add_argument(
+        "--mode",
+        choices=("faithful", "improved"),
+        default="improved",
+        help="faithful = the study's method; improved = whole arm (default)",
+    )
+    p.add_argument("--format", default=None, help="input format (default: detected from the file)")
+    p.add_argument("--fps", type=float, default=None, help="override the source frame rate [Hz]")
+    p.add_argument("--robot", default="iiwa14", help="robot name (default iiwa14)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a setting (dotted key), repeatable",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import time
+
+    from moim.errors import InputError
+    from moim.retarget import retarget
+    from moim.retarget.quality import format_report
+    from moim.sources import load_motion
+
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        raise InputError(out, "output must be an .npz file")
+    motion = load_motion(args.input, format=args.format, arm=args.arm)
+    if args.fps is not None:
+        if not args.fps > 0:
+            raise InputError(args.input, f"--fps must be positive, got {args.fps}")
+        motion = dataclasses.replace(motion, fps=float(args.fps))
+    stats: dict = {}
+    t0 = time.perf_counter()
+    ref = retarget(motion, mode=args.mode, robot=args.robot, overrides=args.overrides, stats=stats)
+    wall = time.perf_counter() - t0
+    ref.save(out)
+    print(
+        f"{args.input} ({motion.source_format}, {motion.num_frames} frames at {motion.fps:g} fps, "
+        f"{motion.arm} arm) -> {out} [{ref.mode}]"
+    )
+    print(format_report(ref.quality))
+    rate = stats["ik_frames"] / max(stats["ik_seconds"], 1e-9)
+    print(f"time {wall:.2f} s ({stats['ik_frames']} IK frames at {rate:.0f} frames/s)")
+    return 0
