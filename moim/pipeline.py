@@ -1,0 +1,178 @@
+"""One command from a video or motion file to an evaluated, imitating robot.
+
+``moim run INPUT [--arm right|left] [--out DIR]`` runs the stages into one folder::
+
+    DIR/motion.npz      HumanMotion (moim extract for videos, the loaders otherwise)
+    DIR/reference.npz   ReferenceMotion (moim retarget)
+    DIR/run/            training run (python -m moim.train): configs, metrics.jsonl, policy
+    DIR/eval/           metrics.json, plots/, videos/ (python -m moim.eval)
+
+A stage is skipped when its output exists and ``DIR/stages.json`` records the same input
+(file size + mtime + SHA-256 of the upstream output) and the same settings; ``--force``
+redoes everything. An interrupted training run is resumed from its last checkpoint. Every
+output is written atomically, so a failure in a late stage never loses earlier outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from moim.errors import InputError
+
+help = "everything: extract (video) -> retarget -> train -> evaluate, into one folder"
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+STAGES = ("motion", "reference", "train", "eval")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", type=Path, help="a video, or any motion file moim retarget reads")
+    p.add_argument("--arm", choices=("right", "left"), default="right")
+    p.add_argument("--out", type=Path, help="output folder (default: out/<input name>)")
+    p.add_argument("--format", help="motion format for non-video input (default: detected)")
+    p.add_argument("--mode", choices=("improved", "faithful"), default="improved",
+                   help="retargeting mode (default: improved)")
+    p.add_argument("--config", choices=("improved", "study"), default="improved",
+                   help="training env preset (default: improved)")
+    p.add_argument("--retarget-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="retargeting override (repeatable)")
+    p.add_argument("--train-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="training override (repeatable), e.g. ppo.num_timesteps=2000000")
+    p.add_argument("--backend", choices=("auto", "cpu", "gpu"), default="auto")
+    p.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
+                   help="render the evaluation video (default: on)")
+    p.add_argument("--force", action="store_true", help="redo every stage")
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's bytes (identifies a stage's input)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class StageLog:
+    """``DIR/stages.json``: per stage, the key (inputs + settings) it was made from."""
+
+    def __init__(self, out: Path, force: bool):
+        self.path = out / "stages.json"
+        self.force = force
+        self.entries: dict[str, Any] = {}
+        if self.path.exists() and not force:
+            try:
+                self.entries = json.loads(self.path.read_text())
+            except json.JSONDecodeError:
+                self.entries = {}
+
+    def fresh(self, stage: str, key: dict[str, Any], output: Path) -> bool:
+        return (not self.force and output.exists()
+                and self.entries.get(stage, {}).get("key") == key)
+
+    def record(self, stage: str, key: dict[str, Any], **extra: Any) -> None:
+        from moim.io import write_json
+
+        self.entries[stage] = {"key": key, **extra}
+        write_json(self.path, self.entries)
+
+
+def run(args: argparse.Namespace) -> int:
+    from moim.train.runtime import configure
+
+    backend = configure(args.backend)  # XLA flags before anything initialises JAX
+    src = args.input
+    if not src.exists():
+        raise InputError(src, "file does not exist")
+    out = args.out or Path("out") / src.stem
+    out.mkdir(parents=True, exist_ok=True)
+    log = StageLog(out, args.force)
+    is_video = src.suffix.lower() in VIDEO_SUFFIXES
+
+    motion_path = out / "motion.npz"
+    key = {"input": file_digest(src), "arm": args.arm, "format": args.format, "video": is_video}
+    if log.fresh("motion", key, motion_path):
+        print(f"[1/4] motion: cached {motion_path}")
+    else:
+        print(f"[1/4] motion: {'extracting' if is_video else 'loading'} {src}")
+        if is_video:
+            from moim.pose.extract import extract_video
+
+            motion = extract_video(src, arm=args.arm).motion
+        else:
+            from moim.sources import load_motion
+
+            motion = load_motion(src, args.format, args.arm)
+        motion.save(motion_path)
+        log.record("motion", key)
+
+    ref_path = out / "reference.npz"
+    key = {"motion": file_digest(motion_path), "mode": args.mode, "set": args.retarget_set}
+    if log.fresh("reference", key, ref_path):
+        print(f"[2/4] reference: cached {ref_path}")
+    else:
+        print(f"[2/4] reference: retargeting ({args.mode})")
+        from moim.motion.human import HumanMotion
+        from moim.retarget import retarget
+        from moim.retarget.quality import format_report
+
+        ref = retarget(HumanMotion.load(motion_path), mode=args.mode,
+                       overrides=args.retarget_set or None)
+        print(format_report(ref.quality))
+        ref.save(ref_path)
+        log.record("reference", key)
+
+    run_dir = out / "run"
+    key = {"reference": file_digest(ref_path), "config": args.config, "set": args.train_set,
+           "backend": backend}
+    if log.fresh("train", key, run_dir / "policy.json"):
+        print(f"[3/4] train: cached {run_dir}")
+    else:
+        resume = run_dir.exists() and log.entries.get("train", {}).get("key") == key
+        if run_dir.exists() and not resume:
+            import shutil
+
+            shutil.rmtree(run_dir)  # made from other inputs: start over
+        log.record("train", key, complete=False)
+        print(f"[3/4] train: {args.config} config{' (resuming)' if resume else ''} -> {run_dir}")
+        from moim.cli import main as moim_main
+
+        argv = ["--reference", str(ref_path), "--config", args.config, "--out", str(run_dir),
+                "--backend", backend, *sum((["--set", s] for s in args.train_set), [])]
+        if resume:
+            argv.append("--resume")
+        rc = moim_main(["train", *argv])
+        if rc:
+            return rc
+        log.record("train", key, complete=True)
+
+    eval_dir = out / "eval"
+    key = {"run": file_digest(run_dir / "policy.msgpack"), "reference": file_digest(ref_path),
+           "video": args.video}
+    if log.fresh("eval", key, eval_dir / "metrics.json"):
+        print(f"[4/4] eval: cached {eval_dir / 'metrics.json'}")
+    else:
+        print("[4/4] eval: policy vs PD replay")
+        from moim.eval.cli import main as eval_main
+
+        argv = ["--run", str(run_dir), "--reference", str(ref_path), "--out", str(eval_dir),
+                "--video" if args.video else "--no-video"]
+        if is_video:
+            argv += ["--source-video", str(src)]
+        rc = eval_main(argv)
+        if rc:
+            return rc
+        log.record("eval", key)
+    print(f"moim run: done -> {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from moim.cli import main as cli_main
+
+    return cli_main(["run", *(sys.argv[1:] if argv is None else argv)])
