@@ -27,6 +27,9 @@ def atomic_write(path: str | Path, write_fn) -> Path:
     os.close(fd)
     try:
         write_fn(Path(tmp))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

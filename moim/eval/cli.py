@@ -1,0 +1,443 @@
+"""``python -m moim.eval`` / ``moim eval``: how well does a policy imitate?
+
+Rolls the policy out deterministically over each whole reference, beside the baselines
+(``replay``: the reference angles sent straight to the servos; ``study_run=PATH``: a policy
+trained with the study-faithful configuration), and writes to ``--out``:
+
+- ``metrics.json``: every metric per reference and overall, per controller, the thresholds,
+  the definitions, and whether the policy beats each baseline;
+- ``rollouts/<controller>/<reference>.npz``: the rollouts (``moim.rollout`` files);
+- ``plots/``: learning curve, deviation curves, joint and link differences, 3D ee path;
+- ``videos/<reference>.mp4``: the robot in colour with the reference as a ghost.
+
+``--rollout CONTROLLER=FILE.npz`` (repeatable) evaluates saved rollouts instead of running.
+Everything is checked before anything is written; files are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from dataclasses import fields, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from moim.errors import ConfigError, InputError, MoimError
+from moim.paths import SAMPLES_DIR
+
+help = "evaluate a policy on reference motions against baselines (metrics.json, plots, video)"
+
+SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_qpos6.npz"
+POLICY = "policy"
+STUDY_RUN = "study_run"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--run",
+        type=Path,
+        default=None,
+        metavar="RUN_OR_POLICY",
+        help="run folder or policy to evaluate (default: the shipped policy in data/policies/)",
+    )
+    p.add_argument(
+        "--reference",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="REF.npz",
+        help="reference motions (moim.reference_motion .npz, or the study's qpos "
+        "(T, 6) .npz); default: the bundled sample, "
+        "data/samples/seed/sample_video_reference_qpos6.npz",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: runs/eval/<run name>)"
+    )
+    p.add_argument(
+        "--baselines",
+        default="replay",
+        metavar="LIST",
+        help="comma-separated: replay, study_run=RUN_DIR; 'none' for none (default: replay)",
+    )
+    p.add_argument(
+        "--rollout",
+        action="append",
+        default=None,
+        metavar="CONTROLLER=FILE.npz",
+        help="evaluate a saved rollout instead of running a policy (repeatable; "
+        "the policy under test is named 'policy')",
+    )
+    p.add_argument(
+        "--video",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="render an MP4 per reference of the policy (default: on)",
+    )
+    p.add_argument(
+        "--source-video",
+        type=Path,
+        default=None,
+        help="put this source video beside the render (rows mapped by the reference's source_time)",
+    )
+    p.add_argument("--video-size", default="640x480", metavar="WxH")
+    p.add_argument("--video-fps", type=float, default=30.0, help="max frames per second")
+    p.add_argument(
+        "--video-seconds",
+        type=float,
+        default=None,
+        help="render only the first seconds of each rollout",
+    )
+    p.add_argument(
+        "--video-hq",
+        action="store_true",
+        help="shadows and anti-aliasing (~4x slower on software GL)",
+    )
+    p.add_argument(
+        "--resample",
+        action="store_true",
+        help="resample references whose dt differs from a policy's control period (cubic "
+        "spline) instead of stopping with an error",
+    )
+    p.add_argument("--robot", default="iiwa14", help="robot for --rollout files (default iiwa14)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="threshold override, e.g. success_ee_m=0.03 (keys: "
+        "success_ee_m, success_joint_sum_rad, saturation_frac, lag_max_shift_s)",
+    )
+
+
+# ---- inputs -----------------------------------------------------------------------------
+
+
+def parse_baselines(text: str) -> dict[str, Path | None]:
+    """``"replay,study_run=PATH"`` -> ``{"pd_replay": None, "study_run": Path(PATH)}``."""
+    from moim.eval.report import PD_REPLAY
+
+    out: dict[str, Path | None] = {}
+    for item in (s.strip() for s in text.split(",")):
+        if not item or item == "none":
+            continue
+        if item in ("replay", PD_REPLAY):
+            out[PD_REPLAY] = None
+        elif item.startswith(f"{STUDY_RUN}="):
+            out[STUDY_RUN] = Path(item.split("=", 1)[1])
+        else:
+            raise ConfigError(f"unknown baseline {item!r}; use replay, {STUDY_RUN}=RUN_DIR or none")
+    return out
+
+
+def parse_thresholds(items: list[str]):
+    from moim.config import parse_value
+    from moim.eval.report import Thresholds
+
+    th = Thresholds()
+    known = [f.name for f in fields(Thresholds)]
+    for item in items:
+        key, _, value = item.partition("=")
+        if key not in known or not value:
+            raise ConfigError(f"--set {item!r}: use KEY=VALUE with KEY one of {', '.join(known)}")
+        v = parse_value(value)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
+            raise ConfigError(f"--set {item!r}: the value must be a positive number")
+        th = replace(th, **{key: float(v)})
+    return th
+
+
+def load_reference(path: Path, robot: str | None):
+    """A ReferenceMotion from a moim reference file or the study's qpos (T, 6) file."""
+    from moim.io import read_npz
+    from moim.motion.reference import FORMAT, ReferenceMotion
+    from moim.sources.study_reference import load_study_reference
+
+    data = read_npz(path)
+    if "format" in data:
+        if str(data["format"]) != FORMAT:
+            raise InputError(path, f"is a {str(data['format'])!r} file, expected a {FORMAT!r}")
+        return ReferenceMotion.load(path, robot=robot)
+    if "qpos" in data:
+        return load_study_reference(path, robot=robot or "iiwa14")
+    raise InputError(path, f"not a reference motion (keys: {', '.join(sorted(data)) or 'none'})")
+
+
+def default_policy() -> Path:
+    """The shipped policy: the only folder in data/policies/ (or the one named default)."""
+    from moim.paths import POLICIES_DIR
+
+    found = sorted(p for p in POLICIES_DIR.glob("*") if p.is_dir()) if POLICIES_DIR.is_dir() else []
+    if len(found) == 1:
+        return found[0]
+    for p in found:
+        if p.name == "default":
+            return p
+    if not found:
+        raise InputError(POLICIES_DIR, "no shipped policy here; pass --run RUN_DIR")
+    raise InputError(
+        POLICIES_DIR,
+        f"several policies ({', '.join(p.name for p in found)}); pass --run to pick one",
+    )
+
+
+def _names(paths: list[Path]) -> list[str]:
+    names: list[str] = []
+    for p in paths:
+        name, k = p.stem, 2
+        while name in names:
+            name, k = f"{p.stem}_{k}", k + 1
+        names.append(name)
+    return names
+
+
+# ---- the two ways of getting rollouts -----------------------------------------------------
+
+
+def rollouts_from_policies(args, baselines) -> tuple[dict, dict, dict]:
+    """Run the policy and baselines: ``(controllers, references, info)``."""
+    from moim.eval import controllers as C
+    from moim.eval.report import PD_REPLAY
+
+    run_path = args.run if args.run is not None else default_policy()
+    runs = {POLICY: C.load_run(run_path)}
+    if STUDY_RUN in baselines:
+        runs[STUDY_RUN] = C.load_run(baselines[STUDY_RUN])
+    robot = str(runs[POLICY].env_config["robot"])
+    ref_paths = list(args.reference or [SAMPLE_REFERENCE])
+    refs = [load_reference(p, robot) for p in ref_paths]
+    names = _names(ref_paths)
+    envs = {
+        c: C.make_env(r, C.env_config(r, resample=args.resample), refs, ref_paths)
+        for c, r in runs.items()
+    }  # checks dt
+    controllers = {c: C.rollouts(envs[c], r.policy_fn, names, c) for c, r in runs.items()}
+    if PD_REPLAY in baselines:  # under the policy's own physics
+        env = envs[POLICY]
+        controllers[PD_REPLAY] = C.rollouts(env, C.replay_fn(env), names, PD_REPLAY)
+    info = {c: {"path": str(r.path)} for c, r in runs.items()}
+    logs = {c: r.path / "metrics.jsonl" for c, r in runs.items() if r.path.is_dir()}
+    return (
+        controllers,
+        dict(zip(names, zip(ref_paths, refs, strict=True), strict=True)),
+        {"runs": info, "logs": logs, "run_name": run_path.name},
+    )
+
+
+def rollouts_from_files(args) -> tuple[dict, dict, dict]:
+    """Load ``--rollout CONTROLLER=FILE`` rollouts: ``(controllers, references, info)``."""
+    from moim.motion.rollout import Rollout
+
+    controllers: dict[str, dict[str, Rollout]] = {}
+    for item in args.rollout:
+        name, sep, file = item.partition("=")
+        if not sep:
+            name, file = POLICY, item
+        path = Path(file)
+        r = Rollout.load(path)
+        ref_name = r.meta.get("reference_name") or Path(str(r.meta.get("reference", path))).stem
+        controllers.setdefault(name, {})
+        if ref_name in controllers[name]:
+            raise InputError(path, f"a second {name!r} rollout for reference {ref_name!r}")
+        if r.num_steps < 2:
+            raise InputError(path, f"rollout has {r.num_steps} rows; at least 2 are needed")
+        controllers[name][ref_name] = r
+    refs: dict[str, Any] = {}
+    for p, n in zip(args.reference or [], _names(list(args.reference or [])), strict=True):
+        refs[n] = (p, load_reference(p, args.robot))
+    return controllers, refs, {"run_name": "rollouts", "logs": {}}
+
+
+# ---- outputs ------------------------------------------------------------------------------
+
+
+def make_plots(controllers: dict, out: Path, logs: dict, spec) -> list[str]:
+    from moim.eval import plots
+
+    written: list[str] = []
+    refs = sorted({n for per in controllers.values() for n in per})
+    for ref in refs:
+        group = {c: per[ref] for c, per in controllers.items() if ref in per}
+        d = out / "plots" / ref
+        written += [
+            str(plots.deviation_curves(group, d / "deviation.png", f"{ref}: deviation over time")),
+            str(
+                plots.joint_differences(
+                    group, d / "joints.png", spec.joints, f"{ref}: joint-angle difference q_ref - q"
+                )
+            ),
+            str(
+                plots.link_differences(
+                    group, d / "links.png", spec.link_bodies, f"{ref}: link position difference"
+                )
+            ),
+            str(plots.ee_path_3d(group, d / "ee_path_3d.png", f"{ref}: end-effector path")),
+        ]
+    for c, log in logs.items():
+        if Path(log).is_file():
+            try:
+                written.append(
+                    str(plots.learning_curve(log, out / "plots" / f"learning_curve_{c}.png"))
+                )
+            except InputError as e:
+                print(f"moim eval: learning curve of {c} skipped: {e}", file=sys.stderr)
+    return written
+
+
+def make_videos(args, rollouts: dict, refs: dict, out: Path, spec) -> dict[str, Any]:
+    from moim.eval.render import RenderUnavailable, VideoConfig, render_rollout
+
+    w, h = (int(v) for v in args.video_size.lower().split("x"))  # checked in run()
+    cfg = VideoConfig(
+        width=w,
+        height=h,
+        max_fps=args.video_fps,
+        high_quality=args.video_hq,
+        max_seconds=args.video_seconds,
+    )
+    done: dict[str, Any] = {}
+    for name, r in rollouts.items():
+        src_time = None
+        if args.source_video is not None:
+            if name not in refs:
+                raise InputError(
+                    args.source_video,
+                    f"needs --reference for {name!r} (its source_time maps rows to video frames)",
+                )
+            src_time = source_times(r, refs[name][1])
+        try:
+            done[name] = render_rollout(
+                r, out / "videos" / f"{name}.mp4", spec, cfg, args.source_video, src_time
+            )
+        except RenderUnavailable as e:
+            return {"status": "skipped", "reason": str(e), "videos": done}
+    return {"status": "written", "videos": done}
+
+
+def check_video_args(args: argparse.Namespace) -> None:
+    """Reject bad video options before anything runs or is written."""
+    try:
+        w, h = (int(v) for v in args.video_size.lower().split("x"))
+    except ValueError:
+        w = h = 0
+    if w < 16 or h < 16:
+        raise ConfigError(f"--video-size must look like 640x480, got {args.video_size!r}")
+    if args.video_fps <= 0 or (args.video_seconds is not None and args.video_seconds <= 0):
+        raise ConfigError("--video-fps and --video-seconds must be positive")
+    if args.source_video is not None:
+        if not args.source_video.is_file():
+            raise InputError(args.source_video, "source video does not exist")
+        if len(args.reference or []) != 1:
+            raise ConfigError(
+                "--source-video needs exactly one --reference (the motion the video shows)"
+            )
+
+
+def source_times(rollout, ref):
+    """Source-motion time [s] (T,) shown by each rollout row.
+
+    Row ``t`` shows reference frame ``meta["frames"][0] + t`` at the rollout's dt (the env's
+    rollouts record it); otherwise the first row is located in ``ref`` near
+    ``meta["start_frame"]`` (the scored frame may be one or two later).
+    """
+    import numpy as np
+
+    t_ref = np.arange(ref.num_frames) * ref.dt
+    frames = rollout.meta.get("frames")
+    if frames:
+        t0 = float(frames[0]) * rollout.dt
+    else:
+        start = float(rollout.meta.get("start_frame", 0)) * rollout.dt
+
+        def q_at(t: float) -> np.ndarray:
+            return np.array([np.interp(t, t_ref, col) for col in ref.qpos.T])
+
+        t0 = min(
+            (start + k * rollout.dt for k in range(3)),
+            key=lambda t: float(np.abs(q_at(t) - rollout.ref_qpos[0]).sum()),
+        )
+    return np.interp(t0 + np.arange(rollout.num_steps) * rollout.dt, t_ref, ref.source_time)
+
+
+def run(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+    from moim import __version__
+    from moim.eval.report import build_report
+    from moim.io import write_json
+    from moim.paths import RUNS_DIR
+    from moim.robots import get_robot
+
+    thresholds = parse_thresholds(args.set)
+    check_video_args(args)
+    if args.rollout:
+        controllers, refs, info = rollouts_from_files(args)
+    else:
+        from moim.eval.controllers import prepare_runtime
+
+        prepare_runtime()
+        controllers, refs, info = rollouts_from_policies(args, parse_baselines(args.baselines))
+    policy = POLICY if POLICY in controllers else next(iter(controllers))
+    spec = get_robot(next((ref.robot for _, ref in refs.values()), args.robot))
+    out = args.out or RUNS_DIR / "eval" / info["run_name"]
+
+    meta = {
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "moim_version": __version__,
+        "command": " ".join(sys.argv),
+        "robot": spec.name,
+        "references": {
+            n: {
+                "path": str(p),
+                "frames": ref.num_frames,
+                "dt_s": ref.dt,
+                "mode": ref.mode,
+                "source": ref.source,
+            }
+            for n, (p, ref) in refs.items()
+        },
+        "runs": info.get("runs", {}),
+        "deterministic": True,
+    }
+    report = build_report(controllers, policy, thresholds, spec.joints, meta, spec.link_bodies)
+    if not args.rollout:  # keep what was run, to re-evaluate with --rollout
+        for c, per in controllers.items():
+            for ref, r in per.items():
+                r.save(out / "rollouts" / c / f"{ref}.npz")
+    write_json(out / "metrics.json", report)  # metrics first: plots/video cannot lose them
+    plot_files = make_plots(controllers, out, info["logs"], spec)
+    video: dict[str, Any] = (
+        make_videos(args, controllers[policy], refs, out, spec)
+        if args.video
+        else {"status": "skipped", "reason": "--no-video"}
+    )
+    for v in video.get("videos", {}).values():
+        v["path"] = str(Path(v["path"]).relative_to(out))
+    # paths relative to the out folder
+    report["artifacts"] = {
+        "plots": [str(Path(p).relative_to(out)) for p in plot_files],
+        "video": video,
+    }
+    write_json(out / "metrics.json", report)
+    for line in report["summary"]:
+        print(line)
+    if video["status"] != "written" and args.video:
+        print(f"video skipped: {video['reason']}", file=sys.stderr)
+    print(f"wrote {out / 'metrics.json'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; before mujoco is imported
+    parser = argparse.ArgumentParser(
+        prog="python -m moim.eval",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except MoimError as e:
+        print(f"moim eval: error: {e}", file=sys.stderr)
+        return 2
