@@ -1,0 +1,148 @@
+"""GPU benchmark: env steps/s vs batch and substeps, then a PPO run with the GPU defaults.
+
+    python benchmarks/bench_train_gpu.py                      # improved preset, GPU defaults
+    python benchmarks/bench_train_gpu.py --preset study       # the study's 20 x 1/240 s steps
+    python benchmarks/bench_train_gpu.py --batch 4096 8192 16384 --substeps 5 20 \
+        --set ppo.num_timesteps=50000000 --target-ee 0.03
+
+Needs only moim's pinned dependencies (JAX with CUDA, brax, mujoco-mjx, ...); run from the
+repository root (it puts the root on sys.path when moim is not installed). Prints:
+1. raw env throughput: jit(vmap(env.step)) at each batch x substeps (compile s, env steps/s,
+   physics steps/s);
+2. training: compile + first-epoch time, steady env steps/s, wall time to reach a mean
+   evaluation end-effector error below --target-ee [m] (from metrics.jsonl), and the final
+   full-clip end-effector error of the policy and of the PD replay of the reference.
+A JSON summary goes to <out>/bench.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="improved", choices=("improved", "study"))
+    ap.add_argument("--batch", type=int, nargs="+", default=[4096, 8192, 16384])
+    ap.add_argument(
+        "--substeps",
+        type=int,
+        nargs="+",
+        default=None,
+        help="default: the preset's own (5 improved, 20 study)",
+    )
+    ap.add_argument("--env-steps", type=int, default=50, help="timed steps per env setting")
+    ap.add_argument("--skip-env", action="store_true", help="skip the raw env sweep")
+    ap.add_argument("--skip-train", action="store_true", help="skip the PPO run")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="training config override (repeatable)",
+    )
+    ap.add_argument(
+        "--target-ee",
+        type=float,
+        default=0.05,
+        help="accuracy goal: mean evaluation end-effector error [m]",
+    )
+    ap.add_argument("--evals", type=int, default=10, help="evaluations during training")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/moim_bench_gpu"))
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_env import env_throughput
+
+    from moim.train.runtime import configure
+
+    backend = configure("auto")
+    import jax
+
+    from moim import compat
+
+    compat.install()
+    dev = jax.devices()[0]
+    print(
+        f"jax {jax.__version__}, backend {jax.default_backend()} ({dev.device_kind}), "
+        f"moim backend defaults: {backend}",
+        flush=True,
+    )
+    summary: dict = {"device": dev.device_kind, "jax": jax.__version__, "preset": args.preset}
+
+    from moim.envs import default_config as env_config
+
+    substeps = args.substeps or [int(env_config(args.preset).substeps)]
+    if not args.skip_env:
+        summary["env"] = env_throughput(args.preset, args.batch, substeps, args.env_steps)
+
+    if not args.skip_train:
+        from moim.config import apply_overrides
+        from moim.train.cli import default_references
+        from moim.train.config import default_config
+        from moim.train.trainer import train
+
+        refs, extra = default_references()
+        cfg = default_config(args.preset, "gpu" if backend == "gpu" else "cpu")
+        cfg = apply_overrides(
+            cfg,
+            [
+                *extra,
+                f"train.checkpoint_every={cfg.ppo.num_timesteps}",
+                f"train.evals_per_segment={args.evals}",
+                *args.set,
+            ],
+        )
+        run_dir = args.out / f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+        t0 = time.time()
+        result = train(cfg, refs, run_dir, progress=True)
+        total = time.time() - t0
+        lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        trained = [x for x in lines if x["steps"] > 0]
+        sps = [x["steps_per_s"] for x in trained[1:] if x.get("steps_per_s")]
+        steady = sum(sps) / len(sps) if sps else None
+        first = trained[0] if trained else None
+        # compile ~ wall time of the first training epoch minus its steps at the steady rate
+        compile_est = (first["wall_time_s"] - first["steps"] / steady) if first and steady else None
+        hit = next((x for x in trained if x.get("ee_error_m", 1e9) < args.target_ee), None)
+        summary["train"] = {
+            "num_envs": cfg.ppo.num_envs,
+            "env_steps": result.env_steps,
+            "train_wall_s": round(result.wall_time_s, 1),
+            "total_wall_s": round(total, 1),
+            "steady_env_steps_per_s": round(steady) if steady else None,
+            "first_epoch_wall_s": first["wall_time_s"] if first else None,
+            "compile_estimate_s": round(compile_est, 1) if compile_est else None,
+            "target_ee_m": args.target_ee,
+            "time_to_target_s": hit["wall_time_s"] if hit else None,
+            "steps_to_target": hit["steps"] if hit else None,
+            "evals": lines,
+            "final": result.final,
+        }
+        t = summary["train"]
+        print(
+            f"train: {t['env_steps']:,} env steps x {t['num_envs']} envs in "
+            f"{t['train_wall_s']} s; steady {t['steady_env_steps_per_s']} env steps/s; "
+            f"compile ~{t['compile_estimate_s']} s; ee < {args.target_ee} m after "
+            f"{t['time_to_target_s']} s ({t['steps_to_target']} steps)"
+        )
+        for row in result.final.get("references", []):
+            print(
+                f"final {Path(row['reference']).name}: policy ee "
+                f"{row['policy']['ee_error_m']:.4f} m, PD replay "
+                f"{row['replay']['ee_error_m']:.4f} m"
+            )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench.json").write_text(json.dumps(summary, indent=2, default=str))
+    print(f"summary -> {args.out / 'bench.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

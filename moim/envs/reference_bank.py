@@ -1,0 +1,176 @@
+"""Reference clips as device arrays: padded to one length, with a lengths array.
+
+Built once on the host from :class:`moim.motion.ReferenceMotion` objects; every array the
+env reads per step lives here. Site and link positions are recomputed with MuJoCo C forward
+kinematics of the env's own model, so reference and robot positions come from one model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from moim.errors import InputError
+from moim.motion.reference import ReferenceMotion, finite_difference
+from moim.robots.registry import SITE_ROLES, RobotSpec
+
+DT_TOLERANCE = 1e-6  # relative
+
+
+@dataclass(frozen=True)
+class ReferenceBank:
+    """C clips padded to T frames (the last frame repeated). Base frame, SI units.
+
+    qpos (C, T, J) [rad]; qvel (C, T, J) [rad/s]; site_pos (C, T, 4, 3) [m] for
+    shoulder, elbow, wrist, ee; link_pos (C, T, L, 3) [m] link body origins; lengths (C,).
+    """
+
+    qpos: jnp.ndarray
+    qvel: jnp.ndarray
+    site_pos: jnp.ndarray
+    link_pos: jnp.ndarray
+    lengths: jnp.ndarray
+    dt: float
+    names: tuple[str, ...]
+
+    @property
+    def num_clips(self) -> int:
+        return int(self.qpos.shape[0])
+
+    @property
+    def max_length(self) -> int:
+        return int(self.qpos.shape[1])
+
+
+def resample(ref: ReferenceMotion, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic-spline ``ref.qpos`` onto a grid of period ``dt`` [s]: (qpos, qvel)."""
+    t = np.arange(ref.num_frames) * ref.dt
+    n = int(np.floor(t[-1] / dt + 1e-9)) + 1
+    spline = CubicSpline(t, ref.qpos, axis=0)
+    q = spline(np.arange(n) * dt)
+    return q, finite_difference(q, dt)
+
+
+def check_reference(
+    ref: ReferenceMotion,
+    spec: RobotSpec,
+    dt: float,
+    *,
+    resample_dt: bool,
+    path: str | Path | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Check robot, joints and dt of one reference; return (qpos, qvel) at ``dt``.
+
+    Raises :class:`InputError` naming the file for a reference made for another robot, other
+    joints, or a dt other than the control dt (unless ``resample_dt``).
+    """
+    where = path if path is not None else (ref.source or "<reference>")
+    if ref.robot != spec.name:
+        raise InputError(
+            where, f"reference is for robot {ref.robot!r}, the env simulates {spec.name!r}"
+        )
+    if tuple(ref.joint_names) != tuple(spec.joints):
+        raise InputError(
+            where,
+            f"reference joints {list(ref.joint_names)} differ from the robot's {list(spec.joints)}",
+        )
+    if abs(ref.dt - dt) <= DT_TOLERANCE * dt:
+        return np.asarray(ref.qpos), np.asarray(ref.qvel)
+    if not resample_dt:
+        raise InputError(
+            where,
+            f"reference dt {ref.dt:.6g} s differs from the env control dt "
+            f"{dt:.6g} s (substeps x physics_dt); set "
+            f"env.reference.resample=true to resample it, or change "
+            f"env.substeps/env.physics_dt",
+        )
+    return resample(ref, dt)
+
+
+def forward_kinematics(
+    model: mujoco.MjModel, spec: RobotSpec, qpos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(T, J) [rad] -> sites (T, 4, 3) and link origins (T, L, 3) [m] with ``model``."""
+    data = mujoco.MjData(model)
+    adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
+    sids = np.array([model.site(spec.sites[r]).id for r in SITE_ROLES])
+    bids = np.array([model.body(b).id for b in spec.link_bodies])
+    sites = np.empty((len(qpos), len(sids), 3))
+    links = np.empty((len(qpos), len(bids), 3))
+    for t, q in enumerate(qpos):
+        data.qpos[adr] = q
+        mujoco.mj_kinematics(model, data)
+        sites[t], links[t] = data.site_xpos[sids], data.xpos[bids]
+    return sites, links
+
+
+def build_bank(
+    refs: Sequence[ReferenceMotion],
+    spec: RobotSpec,
+    model: mujoco.MjModel,
+    dt: float,
+    *,
+    resample_dt: bool = False,
+    paths: Sequence[str | Path | None] | None = None,
+    augment_copies: int = 0,
+    augment_offset_rad: float = 0.0,
+    augment_seed: int = 0,
+) -> ReferenceBank:
+    """Stack checked references into one padded :class:`ReferenceBank` at period ``dt``.
+
+    ``augment_copies`` > 0 appends, per reference, that many copies shifted by a constant
+    joint offset drawn uniformly in +-``augment_offset_rad`` per joint (clipped into the
+    joint limits, 0.05 rad inside), with positions from FK: the same speeds and accelerations
+    in other parts of the workspace. The given references stay clips 0..N-1."""
+    if not refs:
+        raise InputError(None, "no reference motions given")
+    paths = list(paths) if paths is not None else [None] * len(refs)
+    clips = [
+        check_reference(r, spec, dt, resample_dt=resample_dt, path=p)
+        for r, p in zip(refs, paths, strict=True)
+    ]
+    for (q, _), r, p in zip(clips, refs, paths, strict=True):
+        if len(q) < 3:
+            raise InputError(
+                p or r.source,
+                f"reference has {len(q)} frames at dt {dt} s; the env needs at least 3",
+            )
+    names = [str(p or r.source) for r, p in zip(refs, paths, strict=True)]
+    if augment_copies > 0 and augment_offset_rad > 0:
+        rng = np.random.default_rng(augment_seed)
+        lo, hi = spec.joint_limits[:, 0] + 0.05, spec.joint_limits[:, 1] - 0.05
+        extra, extra_names = [], []
+        for (q, v), name in zip(list(clips), list(names), strict=True):
+            for c in range(int(augment_copies)):
+                off = rng.uniform(-augment_offset_rad, augment_offset_rad, q.shape[1])
+                extra.append((np.clip(q + off, lo, hi), v))
+                extra_names.append(f"{name}#offset{c + 1}")
+        clips, names = clips + extra, names + extra_names
+    t_max = max(len(q) for q, _ in clips)
+
+    def pad(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([a, np.repeat(a[-1:], t_max - len(a), axis=0)], axis=0)
+
+    qs, vs, ss, ls = [], [], [], []
+    for q, v in clips:
+        sites, links = forward_kinematics(model, spec, q)
+        qs.append(pad(q))
+        vs.append(pad(v))
+        ss.append(pad(sites))
+        ls.append(pad(links))
+    f32 = jnp.float32
+    return ReferenceBank(
+        qpos=jnp.asarray(np.stack(qs), f32),
+        qvel=jnp.asarray(np.stack(vs), f32),
+        site_pos=jnp.asarray(np.stack(ss), f32),
+        link_pos=jnp.asarray(np.stack(ls), f32),
+        lengths=jnp.asarray([len(q) for q, _ in clips], jnp.int32),
+        dt=float(dt),
+        names=tuple(names),
+    )

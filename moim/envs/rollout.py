@@ -1,0 +1,126 @@
+"""Evaluation rollouts: run a policy over a whole reference clip, no early termination.
+
+``rollout(env, policy_fn, reference_index=0)`` steps the env under ``jax.lax.scan`` from a
+chosen start frame to the end of the clip and returns a :class:`moim.motion.rollout.Rollout`
+whose row ``t`` is the robot after control step ``t`` next to the reference frame it was
+scored against. ``replay_policy(env)`` is the "PD replay" baseline: the servos receive the
+reference itself (zero residual for residual actions, q_ref / scale for absolute ones).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from moim.envs.imitation import ImitationEnv
+from moim.motion.rollout import Rollout
+
+PolicyFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs, rng) -> action in [-1, 1]
+
+
+def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
+    """The PD-replay baseline as a policy of the env state: the servos get the reference
+    frame being scored (zero residual, or q_ref / scale for absolute actions). The env's own
+    ``action.smoothing`` still applies: build the env with ``action.smoothing=1`` for the
+    unsmoothed replay. :func:`rollout` passes it the state instead of the observation."""
+    na, scale = env.action_size, float(env.config.action.scale)
+    residual = env.config.action.kind == "residual"
+
+    def act(state, rng) -> jax.Array:
+        if residual:
+            return jnp.zeros(na)
+        clip = state.info["clip"]
+        k = jnp.minimum(state.info["frame"], env.bank.lengths[clip] - 1)
+        return env.bank.qpos[clip, k, :na] / scale
+
+    act.needs_state = True  # type: ignore[attr-defined]
+    return act
+
+
+def _scan_fn(env: ImitationEnv, policy_fn) -> Callable:
+    """``jit(scan(step))`` for (env, policy), built once and kept on the env, so rollouts of
+    clips of equal length (and repeated evaluations) do not compile again."""
+    cache = env.__dict__.setdefault("_rollout_fns", {})
+    key = id(policy_fn)
+    if key in cache and cache[key][0] is policy_fn:
+        return cache[key][1]
+    needs_state = getattr(policy_fn, "needs_state", False)
+
+    def body(state, rng):
+        action = policy_fn(state, rng) if needs_state else policy_fn(state.obs, rng)
+        k = jnp.minimum(state.info["frame"], env.bank.lengths[state.info["clip"]] - 1)
+        nxt = env.step(state, action)
+        row = env.robot_state(nxt.pipeline_state)
+        row["frame"] = k
+        row["reward_terms"] = {
+            n[len("reward/") :]: v for n, v in nxt.metrics.items() if n.startswith("reward/")
+        }
+        return nxt, row
+
+    fn = jax.jit(lambda s, k: jax.lax.scan(body, s, k))
+    cache[key] = (policy_fn, fn)  # the policy is kept alive, so its id stays unique
+    return fn
+
+
+def rollout(
+    env: ImitationEnv,
+    policy_fn,
+    reference_index: int = 0,
+    start_frame: int = 0,
+    num_steps: int | None = None,
+    deterministic: bool = True,
+    seed: int = 0,
+    meta: dict[str, Any] | None = None,
+) -> Rollout:
+    """Run ``policy_fn(obs, rng) -> action`` (or a :func:`replay_policy`) over one clip.
+
+    ``num_steps`` defaults to the rest of the clip. Early termination is ignored (the env
+    never resets here). ``deterministic`` is recorded in ``meta``; pass a deterministic
+    policy (e.g. ``load_policy(run)``'s) for reproducible rollouts.
+    """
+    if not 0 <= reference_index < env.bank.num_clips:
+        raise IndexError(f"reference_index {reference_index} not in [0, {env.bank.num_clips})")
+    length = int(env.bank.lengths[reference_index])
+    if not 0 <= start_frame < length - 1:
+        raise IndexError(f"start_frame {start_frame} not in [0, {length - 1})")
+    available = length - start_frame - env._lead
+    num_steps = available if num_steps is None else min(int(num_steps), available)
+    if "_reset_at_jit" not in env.__dict__:
+        env.__dict__["_reset_at_jit"] = jax.jit(env.reset_at, static_argnames=("noise",))
+    state0 = env.__dict__["_reset_at_jit"](
+        reference_index, start_frame, jax.random.PRNGKey(seed), noise=False
+    )
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_steps)
+    _, rows = _scan_fn(env, policy_fn)(state0, keys)
+    rows = jax.tree.map(np.asarray, rows)
+    frames = rows["frame"]
+    clip = reference_index
+    bank = env.bank
+    return Rollout(
+        dt=env.dt,
+        qpos=rows["qpos"],
+        qvel=rows["qvel"],
+        torque=rows["torque"],
+        torque_limit=env.torque_limit,
+        site_pos=rows["site_pos"],
+        link_pos=rows["link_pos"],
+        ref_qpos=np.asarray(bank.qpos[clip])[frames],
+        ref_qvel=np.asarray(bank.qvel[clip])[frames],
+        ref_site_pos=np.asarray(bank.site_pos[clip])[frames],
+        ref_link_pos=np.asarray(bank.link_pos[clip])[frames],
+        reward_terms={k: np.asarray(v) for k, v in rows["reward_terms"].items()},
+        meta={
+            "reference": bank.names[clip],
+            "reference_index": clip,
+            "start_frame": start_frame,
+            "preset": env.config.preset,
+            "deterministic": deterministic,
+            "frames": [int(frames[0]), int(frames[-1])],
+            **(meta or {}),
+        },
+    )

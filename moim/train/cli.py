@@ -1,0 +1,121 @@
+"""Train a tracking policy with Brax PPO in the MJX imitation env.
+
+With no arguments: the improved config on the bundled sample (the study's own training
+video), on the GPU when there is one, into runs/<config>-<date>. Examples:
+
+    python -m moim.train --reference ref.npz --set ppo.num_timesteps=2000000
+    python -m moim.train --config study --out runs/study
+    python -m moim.train --out runs/study --resume
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from moim.paths import RUNS_DIR, SAMPLES_DIR
+
+help = "train a tracking policy (Brax PPO over MJX) on reference motions"
+
+STUDY_SAMPLE = SAMPLES_DIR / "seed" / "sample_video_reference_qpos6.npz"
+SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--reference",
+        nargs="+",
+        metavar="REF.npz",
+        help="reference motion files (moim.reference_motion .npz, or the study's "
+        "qpos6 .npz); default: the bundled sample",
+    )
+    p.add_argument(
+        "--config",
+        choices=("improved", "study"),
+        default="improved",
+        help="env preset (default: improved)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. ppo.num_timesteps=1000000 or "
+        "env.reward.scales.joint_vel=0 (repeatable)",
+    )
+    p.add_argument("--out", type=Path, help="run folder (default: runs/<config>-<time>)")
+    p.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its last checkpoint"
+    )
+    p.add_argument(
+        "--backend",
+        choices=("auto", "cpu", "gpu"),
+        default="auto",
+        help="pick PPO defaults and XLA flags for this backend (default: auto)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def load_reference(path: str | Path):
+    """A ReferenceMotion from a moim reference file or the study's qpos6 file."""
+    from moim.io import read_npz
+    from moim.motion.reference import ReferenceMotion
+    from moim.sources.study_reference import load_study_reference
+
+    data = read_npz(path)
+    if "format" not in data and "qpos" in data:
+        return load_study_reference(path)
+    return ReferenceMotion.load(path)
+
+
+def default_references() -> tuple[list, list[str]]:
+    """The bundled sample: moim's improved retargeting of the study's training video
+    (``data/samples/seed/sample_video_reference_improved.npz``, made by
+    ``moim retarget data/samples/seed/sample_video_h36m17_3d.npz``). Returns (references,
+    overrides the sample needs: none, its dt is the improved control period)."""
+    return [load_reference(SAMPLE_REFERENCE)], []
+
+
+def run(args: argparse.Namespace) -> int:
+    from moim.train.runtime import configure, enable_compile_cache
+
+    backend = configure(args.backend)  # before JAX initialises
+    import jax
+
+    from moim import compat
+    from moim.config import apply_overrides
+    from moim.train.config import default_config, validate
+    from moim.train.trainer import train
+
+    compat.install()
+    enable_compile_cache()
+    if backend == "gpu" and jax.default_backend() == "cpu":
+        print("moim train: no GPU visible to JAX; using CPU defaults")
+        backend = "cpu"
+    if args.reference:
+        refs, extra = [load_reference(r) for r in args.reference], []
+    else:
+        refs, extra = default_references()
+        print(
+            f"moim train: bundled sample {SAMPLE_REFERENCE.name} ({refs[0].num_frames} frames "
+            f"at dt {refs[0].dt:.4g} s)"
+        )
+    cfg = default_config(args.config, backend)
+    cfg = apply_overrides(cfg, [*extra, *args.set])
+    validate(cfg)
+    out = args.out or RUNS_DIR / f"{args.config}-{time.strftime('%Y%m%d-%H%M%S')}"
+    print(
+        f"moim train: {args.config} config, {backend} ({jax.devices()[0].device_kind}), "
+        f"{cfg.ppo.num_timesteps:,} env steps x {cfg.ppo.num_envs} envs -> {out}"
+    )
+    result = train(cfg, refs, out, resume=args.resume, progress=not args.quiet)
+    print(f"moim train: {result.env_steps:,} env steps in {result.wall_time_s:.0f} s -> {out}")
+    for row in result.final.get("references", []):
+        pol, rep = row["policy"], row["replay"]
+        print(
+            f"  {Path(row['reference']).name}: policy ee error {100 * pol['ee_error_m']:.2f} "
+            f"cm, MPJPE {100 * pol['mpjpe_m']:.2f} cm (PD replay {100 * rep['ee_error_m']:.2f}"
+            f" cm); study Table 5.2 best: 9.1 cm"
+        )
+    return 0

@@ -1,0 +1,122 @@
+"""Training configuration: ``{env: <moim.envs config>, ppo: {...}, train: {...}}``.
+
+``default_config(preset, backend)`` picks the env preset ("improved" or "study") and PPO
+sizes for the backend ("cpu": a 2-core laptop-class CPU, ``make train`` in <= 15 min;
+"gpu": one H100-class card). Override any value with dotted keys, e.g.
+``--set ppo.num_timesteps=2000000 --set env.reward.scales.joint_vel=0``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+from ml_collections import ConfigDict
+
+from moim.config import apply_overrides
+from moim.envs.config import default_config as env_config
+from moim.envs.config import validate as validate_env
+from moim.errors import ConfigError, UnknownNameError
+
+BACKENDS = ("cpu", "gpu")
+
+
+def _ppo(backend: str, preset: str) -> dict[str, Any]:
+    common = {
+        "learning_rate": 3e-4,
+        "entropy_cost": 1e-3,
+        "discounting": 0.97 if preset == "improved" else 0.99,
+        "gae_lambda": 0.95,
+        "clipping_epsilon": 0.2,
+        "reward_scaling": 1.0 if preset == "improved" else 0.01,
+        "normalize_observations": True,
+        "max_grad_norm": 1.0,
+        "deterministic_eval": True,
+        "network": {
+            "policy_hidden_layer_sizes": [256, 256],
+            "value_hidden_layer_sizes": [256, 256],
+            "activation": "swish",
+            "init_noise_std": 0.5,  # std of the pre-tanh action noise at the start
+            # std of the initial action-mean weights (0 = Brax's lecun_uniform)
+            "mean_init_std": 1e-3 if preset == "improved" else 0.0,
+        },
+    }
+    if backend == "cpu":
+        common.update(
+            num_timesteps=1_000_000,
+            num_envs=128,
+            unroll_length=20,
+            batch_size=128,
+            num_minibatches=8,
+            num_updates_per_batch=4,
+            num_eval_envs=32,
+        )
+    else:
+        common.update(
+            num_timesteps=20_000_000,
+            num_envs=8192,
+            unroll_length=20,
+            batch_size=1024,
+            num_minibatches=16,
+            num_updates_per_batch=4,
+            num_eval_envs=1024,
+        )
+    return common
+
+
+def default_config(
+    preset: str = "improved", backend: str = "cpu", overrides: Iterable[str] | dict | None = None
+) -> ConfigDict:
+    """Full training config for ``preset`` on ``backend``, with optional dotted overrides."""
+    if backend not in BACKENDS:
+        raise UnknownNameError("backend", backend, list(BACKENDS))
+    cfg = ConfigDict(
+        {
+            "env": env_config(preset).to_dict(),
+            "ppo": _ppo(backend, preset),
+            "train": {
+                "seed": 0,
+                "backend": backend,
+                "checkpoint_every": 500_000 if backend == "cpu" else 10_000_000,  # env steps
+                "log_every": 50_000 if backend == "cpu" else 2_000_000,  # env steps (progress)
+                "evals_per_segment": 1,  # evaluations (metrics.jsonl lines) per segment
+                "final_rollout": True,  # full-clip deterministic rollout per reference at the end
+            },
+        }
+    )
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: ConfigDict) -> None:
+    validate_env(cfg.env)
+    p = cfg.ppo
+    for key in (
+        "num_timesteps",
+        "num_envs",
+        "unroll_length",
+        "batch_size",
+        "num_minibatches",
+        "num_updates_per_batch",
+        "num_eval_envs",
+    ):
+        if int(p[key]) < 1:
+            raise ConfigError(f"ppo.{key} must be >= 1, got {p[key]}")
+    if (p.batch_size * p.num_minibatches) % p.num_envs:
+        raise ConfigError(
+            f"ppo.batch_size x ppo.num_minibatches ({p.batch_size} x "
+            f"{p.num_minibatches}) must be a multiple of ppo.num_envs "
+            f"({p.num_envs})"
+        )
+    if cfg.train.evals_per_segment < 1:
+        raise ConfigError("train.evals_per_segment must be >= 1")
+    if cfg.train.checkpoint_every < 1:
+        raise ConfigError("train.checkpoint_every must be >= 1 env step")
+
+
+def steps_per_update(cfg: ConfigDict) -> int:
+    """Env steps collected per PPO update."""
+    p = cfg.ppo
+    return int(p.batch_size * p.num_minibatches * p.unroll_length)

@@ -1,0 +1,157 @@
+"""The trained policy on disk: ``policy.msgpack`` (flax-serialised parameters) +
+``policy.json`` (network, normaliser, observation/action sizes) + ``config.json``.
+
+``load_policy(run_dir)`` works on a run folder and on a shipped policy folder
+(``data/policies/<name>/``) alike and returns ``(policy_fn(obs, rng) -> action, config)``.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ml_collections import ConfigDict
+
+from moim.errors import InputError
+from moim.io import atomic_write, write_json
+
+POLICY_FORMAT = "moim.policy"
+POLICY_VERSION = 1
+
+
+def network_factory(network: ConfigDict | dict[str, Any]):
+    """A ``make_ppo_networks`` partial from the ``ppo.network`` settings."""
+    import jax
+    from brax.training import networks as brax_networks
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    net = dict(network)
+    if net["activation"] not in brax_networks.ACTIVATION:
+        raise InputError(
+            None,
+            f"unknown activation {net['activation']!r}; known: "
+            f"{', '.join(sorted(brax_networks.ACTIVATION))}",
+        )
+    kwargs: dict[str, Any] = {}
+    if float(net.get("mean_init_std", 0.0)) > 0:
+        # action mean starts near 0: a residual policy starts as the PD replay of the reference
+        kwargs = {
+            "mean_kernel_init_fn": jax.nn.initializers.normal,
+            "mean_kernel_init_kwargs": {"stddev": float(net["mean_init_std"])},
+        }
+    return functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=tuple(net["policy_hidden_layer_sizes"]),
+        value_hidden_layer_sizes=tuple(net["value_hidden_layer_sizes"]),
+        activation=brax_networks.ACTIVATION[net["activation"]],
+        init_noise_std=float(net["init_noise_std"]),
+        **kwargs,
+    )
+
+
+def _networks(meta: dict[str, Any]):
+    from brax.training.acme import running_statistics
+    from brax.training.types import identity_observation_preprocessor
+
+    normalize = (
+        running_statistics.normalize
+        if meta["normalize_observations"]
+        else identity_observation_preprocessor
+    )
+    return network_factory(meta["network"])(
+        meta["observation_size"], meta["action_size"], preprocess_observations_fn=normalize
+    )
+
+
+def save_policy(
+    folder: str | Path,
+    params: Any,
+    *,
+    config: ConfigDict,
+    observation_size: int,
+    action_size: int,
+    steps: int,
+) -> Path:
+    """Write ``policy.msgpack`` and ``policy.json`` (and ``config.json``) into ``folder``."""
+    from flax import serialization
+
+    folder = Path(folder)
+    meta = {
+        "format": POLICY_FORMAT,
+        "version": POLICY_VERSION,
+        "observation_size": int(observation_size),
+        "action_size": int(action_size),
+        "normalize_observations": bool(config.ppo.normalize_observations),
+        "network": config.ppo.network.to_dict(),
+        "env_steps": int(steps),
+        "params": "(normalizer RunningStatisticsState, policy params, value params)",
+    }
+    data = serialization.msgpack_serialize(serialization.to_state_dict(tuple(params)))
+    atomic_write(folder / "policy.msgpack", lambda p: p.write_bytes(data))
+    write_json(folder / "policy.json", meta)
+    if not (folder / "config.json").exists():
+        write_json(folder / "config.json", json.loads(config.to_json()))
+    return folder
+
+
+def _template(meta: dict[str, Any]):
+    import jax
+    import jax.numpy as jnp
+    from brax.training.acme import running_statistics, specs
+
+    nets = _networks(meta)
+    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
+    norm = running_statistics.init_state(
+        specs.Array((meta["observation_size"],), jnp.dtype("float32"))
+    )
+    return nets, (norm, nets.policy_network.init(k1), nets.value_network.init(k2))
+
+
+def load_params(folder: str | Path) -> tuple[Any, dict[str, Any], ConfigDict]:
+    """(params, policy meta, run config) of a policy folder; clear errors for bad folders."""
+    folder = Path(folder)
+    from flax import serialization
+
+    for name in ("policy.json", "policy.msgpack", "config.json"):
+        if not (folder / name).exists():
+            raise InputError(folder, f"not a policy folder: {name} is missing")
+    try:
+        meta = json.loads((folder / "policy.json").read_text())
+        config = ConfigDict(json.loads((folder / "config.json").read_text()))
+    except json.JSONDecodeError as e:
+        raise InputError(folder, f"unreadable policy.json/config.json: {e}") from None
+    if meta.get("format") != POLICY_FORMAT or meta.get("version") != POLICY_VERSION:
+        raise InputError(
+            folder / "policy.json", f"expected {POLICY_FORMAT} version {POLICY_VERSION}"
+        )
+    _, template = _template(meta)
+    try:
+        state = serialization.msgpack_restore((folder / "policy.msgpack").read_bytes())
+        params = serialization.from_state_dict(template, state)
+    except Exception as e:  # msgpack errors, shape/key mismatches
+        raise InputError(folder / "policy.msgpack", f"cannot restore parameters: {e}") from None
+    return params, meta, config
+
+
+def load_policy(
+    run_dir: str | Path, deterministic: bool = True
+) -> tuple[Callable[[Any, Any], Any], ConfigDict]:
+    """``(policy_fn(obs, rng) -> action in [-1, 1], run config)`` of a run or policy folder.
+
+    ``policy_fn`` is jitted; ``deterministic`` uses the mean action (tanh of the mean).
+    """
+    import jax
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    params, meta, config = load_params(run_dir)
+    nets = _networks(meta)
+    inference = ppo_networks.make_inference_fn(nets)(params, deterministic=deterministic)
+
+    @jax.jit
+    def policy_fn(obs, rng):
+        return inference(obs, rng)[0]
+
+    return policy_fn, config

@@ -1,0 +1,75 @@
+"""Process setup for training, done in ``main()`` before JAX initialises (never at import).
+
+On CPU, XLA's fusion emitters make vmapped MJX pathologically slow (measured on the 2-core
+dev machine: ~100 physics steps/s at batch 128 with default flags, ~40k with
+``--xla_cpu_use_fusion_emitters=false``; see benchmarks/bench_env.py), so
+:func:`configure` adds that flag when no GPU is to be used. It only takes effect if JAX's
+backends have not been initialised yet in this process.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+
+CPU_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+_CUDA_PLUGINS = (
+    "jax_cuda12_plugin",
+    "jax_cuda13_plugin",
+    "jax_plugins.xla_cuda12",
+    "jax_plugins.xla_cuda13",
+)
+
+
+def gpu_available() -> bool:
+    """A CUDA JAX plugin is installed and JAX_PLATFORMS does not force the CPU."""
+    platforms = os.environ.get("JAX_PLATFORMS", "")
+    if platforms and not any(p in platforms for p in ("cuda", "gpu")):
+        return False
+    for name in _CUDA_PLUGINS:
+        try:
+            if importlib.util.find_spec(name) is not None:
+                return True
+        except (ImportError, ValueError):
+            continue
+    return False
+
+
+def configure(backend: str = "auto") -> str:
+    """Set XLA_FLAGS / MUJOCO_GL for ``backend`` ("auto", "cpu", "gpu"); return "cpu"/"gpu"."""
+    chosen = ("gpu" if gpu_available() else "cpu") if backend == "auto" else backend
+    if chosen == "cpu":
+        flags = os.environ.get("XLA_FLAGS", "")
+        if "xla_cpu_use_fusion_emitters" in flags:
+            pass  # set already (by an earlier configure or by the user)
+        elif "jax" in sys.modules and _backends_initialised():
+            print(
+                "moim: warning: JAX was initialised before XLA_FLAGS was set; CPU training "
+                "will be slow",
+                file=sys.stderr,
+            )
+        else:
+            os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAG}".strip()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return chosen
+
+
+def enable_compile_cache(path: str | None = None) -> None:
+    """Persistent XLA compilation cache (segments of a run recompile the same programs)."""
+    import jax
+
+    cache = path or os.environ.get(
+        "MOIM_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "moim", "jax")
+    )
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _backends_initialised() -> bool:
+    try:
+        from jax._src import xla_bridge
+
+        return bool(getattr(xla_bridge, "_backends", {}))
+    except Exception:
+        return False

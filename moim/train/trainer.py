@@ -1,0 +1,245 @@
+"""Thin orchestration around ``brax.training.agents.ppo.train``.
+
+A run folder holds ``config.json`` (the full config), ``references.json``, ``metrics.jsonl``
+(one line per evaluation), TensorBoard events (``tb/``), orbax checkpoints
+(``checkpoints/<env steps>/``, Brax's PPO format) and the final ``policy.msgpack`` +
+``policy.json``.
+
+Training runs in *segments* of ``train.checkpoint_every`` env steps: each segment is one
+``ppo.train`` call started from the previous segment's checkpoint (parameters and
+observation normaliser; Adam moments restart) with seed ``train.seed + segment``. A run
+killed and resumed with ``--resume`` restarts after its last complete checkpoint and so
+reproduces the uninterrupted run exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from ml_collections import ConfigDict
+
+from moim.errors import ConfigError, InputError
+from moim.io import write_json
+from moim.motion.reference import ReferenceMotion
+from moim.train.config import steps_per_update, validate
+from moim.train.policy_io import network_factory, save_policy
+from moim.train.run_log import RunLogger
+
+_CKPT_DONE = "ppo_network_config.json"  # written last by brax's checkpoint.save
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    env_steps: int
+    wall_time_s: float
+    final: dict[str, Any] = field(default_factory=dict)
+
+
+def completed_checkpoints(run_dir: Path) -> list[Path]:
+    """Complete checkpoint folders of a run, oldest first."""
+    root = run_dir / "checkpoints"
+    if not root.exists():
+        return []
+    return sorted(p for p in root.iterdir() if p.is_dir() and (p / _CKPT_DONE).exists())
+
+
+def _checkpoints(run_dir: Path, bounds: Sequence[int]) -> list[Path]:
+    """Complete checkpoints at 0 and at the segment bounds of the plan, oldest first (a
+    kill mid-segment leaves none for that segment)."""
+    return [c for c in completed_checkpoints(run_dir) if int(c.name) in (0, *bounds)]
+
+
+def segment_plan(cfg: ConfigDict) -> list[int]:
+    """Env steps of each ppo.train call (multiples of the steps per PPO update)."""
+    per = steps_per_update(cfg)
+    seg = max(1, math.ceil(cfg.train.checkpoint_every / per)) * per
+    total = max(1, math.ceil(cfg.ppo.num_timesteps / per)) * per
+    plan = [seg] * (total // seg)
+    if total % seg:
+        plan.append(total % seg)
+    return plan
+
+
+def _prepare_run_dir(
+    cfg: ConfigDict, run_dir: Path, refs: Sequence[str], resume: bool
+) -> ConfigDict:
+    cfg_path = run_dir / "config.json"
+    if cfg_path.exists():
+        if not resume:
+            raise InputError(
+                run_dir,
+                "run folder already exists; pass --resume to continue it or choose another --out",
+            )
+        saved = ConfigDict(json.loads(cfg_path.read_text()))
+        if saved.to_dict() != cfg.to_dict():
+            raise ConfigError(
+                f"{cfg_path}: --resume needs the run's own config; it differs "
+                "from the one given (drop --set/--config when resuming)"
+            )
+        return saved
+    write_json(cfg_path, json.loads(cfg.to_json()))
+    write_json(run_dir / "references.json", list(refs))
+    return cfg
+
+
+def train(
+    cfg: ConfigDict,
+    references: Sequence[ReferenceMotion | str | Path],
+    run_dir: str | Path,
+    *,
+    resume: bool = False,
+    max_segments: int | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train a PPO policy on ``references``; write everything into ``run_dir``.
+
+    ``max_segments`` stops after that many segments of this call (tests use it to simulate a
+    kill). Call :func:`moim.compat.install` and set XLA flags before (``moim.train.cli`` does).
+    """
+    import jax
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+    from brax.training.agents.ppo import train as ppo
+
+    from moim.envs.imitation import make_env
+    from moim.envs.wrappers import wrap_for_training
+
+    validate(cfg)
+    run_dir = Path(run_dir).resolve()  # orbax needs absolute checkpoint paths
+    names = [r.source if isinstance(r, ReferenceMotion) else str(r) for r in references]
+    cfg = _prepare_run_dir(cfg, run_dir, names, resume)
+    refs = [r if isinstance(r, ReferenceMotion) else str(r) for r in references]
+    env = make_env(cfg.env, refs)
+    plan = segment_plan(cfg)
+    bounds = [int(b) for b in np.cumsum(plan)]
+    done = _checkpoints(run_dir, bounds)
+    first = max(len(done) - 1, 0)  # segments already complete (checkpoint 0 = initial)
+    step = bounds[first - 1] if first else 0
+    logger = RunLogger(
+        run_dir,
+        total_steps=bounds[-1],
+        start_step=step,
+        reward_names=env.reward_names,
+        progress=progress,
+    )
+    p = cfg.ppo
+    factory = network_factory(p.network)
+    ckpt_cfg = ppo_checkpoint.network_config(
+        observation_size=env.observation_size,
+        action_size=env.action_size,
+        normalize_observations=p.normalize_observations,
+        network_factory=factory,
+    )
+    k = int(cfg.train.evals_per_segment)
+    evals = 1 if k <= 1 else k + 1  # k > 1: Brax adds an evaluation at the segment start
+    t0 = time.time()
+    try:
+        for seg in range(first, len(plan)):
+            if max_segments is not None and seg - first >= max_segments:
+                break
+            if not done:  # the initial parameters, saved so every segment restores one
+                _, init, _ = ppo.train(
+                    environment=env,
+                    num_timesteps=0,
+                    seed=int(cfg.train.seed),
+                    network_factory=factory,
+                    num_envs=p.num_envs,
+                    batch_size=p.batch_size,
+                    num_minibatches=p.num_minibatches,
+                    episode_length=int(cfg.env.episode_length),
+                    wrap_env_fn=wrap_for_training,
+                    use_pmap_on_reset=False,
+                    normalize_observations=p.normalize_observations,
+                )
+                ppo_checkpoint.save(run_dir / "checkpoints", 0, init, ckpt_cfg)
+                done = _checkpoints(run_dir, bounds)
+            logger.begin_segment(step)
+            _, params, _ = ppo.train(
+                environment=env,
+                num_timesteps=plan[seg],
+                num_evals=evals,
+                episode_length=int(cfg.env.episode_length),
+                wrap_env_fn=wrap_for_training,
+                num_envs=p.num_envs,
+                unroll_length=p.unroll_length,
+                batch_size=p.batch_size,
+                num_minibatches=p.num_minibatches,
+                num_updates_per_batch=p.num_updates_per_batch,
+                learning_rate=p.learning_rate,
+                entropy_cost=p.entropy_cost,
+                discounting=p.discounting,
+                gae_lambda=p.gae_lambda,
+                clipping_epsilon=p.clipping_epsilon,
+                reward_scaling=p.reward_scaling,
+                normalize_observations=p.normalize_observations,
+                max_grad_norm=p.max_grad_norm,
+                num_eval_envs=p.num_eval_envs,
+                deterministic_eval=p.deterministic_eval,
+                network_factory=factory,
+                seed=int(cfg.train.seed) + seg,
+                restore_params=ppo_checkpoint.load(done[-1]),
+                log_training_metrics=True,
+                training_metrics_steps=int(cfg.train.log_every),
+                progress_fn=logger.progress_fn,
+                use_pmap_on_reset=False,
+            )
+            step += plan[seg]
+            ppo_checkpoint.save(run_dir / "checkpoints", step, params, ckpt_cfg)
+            done = _checkpoints(run_dir, bounds)
+            logger.end_segment(step)
+            del params
+    finally:
+        logger.close()
+    wall = time.time() - t0
+    result = TrainResult(run_dir, step, wall)
+    if step < bounds[-1]:
+        return result  # stopped early (max_segments)
+    # the policy comes from the last checkpoint, so resumed and uninterrupted runs agree
+    final_params = ppo_checkpoint.load(done[-1])
+    save_policy(
+        run_dir,
+        final_params,
+        config=cfg,
+        observation_size=env.observation_size,
+        action_size=env.action_size,
+        steps=step,
+    )
+    if cfg.train.final_rollout:
+        result.final = final_evaluation(env, run_dir, num_references=len(refs))
+        write_json(
+            run_dir / "final.json", {"env_steps": step, "train_wall_time_s": wall, **result.final}
+        )
+    del jax
+    return result
+
+
+def final_evaluation(env, run_dir: Path, num_references: int | None = None) -> dict[str, Any]:
+    """Deterministic full-clip rollouts of the saved policy and of the PD replay baseline:
+    mean end-effector error [m], MPJPE over links [m] and mean |joint error| [rad]."""
+    from moim.envs.rollout import replay_policy, rollout
+    from moim.train.policy_io import load_policy
+
+    policy_fn, _ = load_policy(run_dir)
+    replay = replay_policy(env)
+    out: dict[str, Any] = {"references": []}
+    for i, name in enumerate(env.bank.names[:num_references]):  # not augmented copies
+        row: dict[str, Any] = {"reference": name}
+        for label, pol in (("policy", policy_fn), ("replay", replay)):
+            ro = rollout(env, pol, reference_index=i)
+            row[label] = {
+                "ee_error_m": float(
+                    np.linalg.norm(ro.site_pos[:, 3] - ro.ref_site_pos[:, 3], axis=-1).mean()
+                ),
+                "mpjpe_m": float(np.linalg.norm(ro.link_pos - ro.ref_link_pos, axis=-1).mean()),
+                "joint_error_rad": float(np.abs(ro.qpos - ro.ref_qpos).mean()),
+                "steps": ro.num_steps,
+            }
+        out["references"].append(row)
+    return out

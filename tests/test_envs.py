@@ -1,0 +1,313 @@
+"""The MJX imitation env: shapes, determinism, rewards, the study observation, bad inputs.
+
+Compiled envs are shared per module (JAX compiles on 2 cores take ~10 s each).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from moim import compat
+from moim.config import apply_overrides
+from moim.envs import default_config, make_env
+from moim.envs import rewards as rw
+from moim.envs.observation import study_observation
+from moim.errors import ConfigError, InputError, UnknownNameError
+from moim.motion.reference import ReferenceMotion
+from moim.robots import get_robot
+from moim.robots.kinematics import Kinematics
+
+SPEC = get_robot("iiwa14")
+
+
+def smooth_reference(
+    dt: float, frames: int = 40, joints: int = 7, robot: str = "iiwa14"
+) -> ReferenceMotion:
+    """A slow sinusoid inside the joint limits, positions from the robot's own FK."""
+    t = np.arange(frames) * dt
+    q = np.zeros((frames, 7))
+    amp = np.array([0.3, 0.2, 0.2, 0.3, 0.2, 0.2, 0.1])[:joints]
+    q[:, :joints] = amp * np.sin(2 * np.pi * 0.25 * t[:, None] + np.arange(joints))
+    q[:, 3] -= 0.8  # bent elbow
+    return ReferenceMotion(
+        robot=robot,
+        joint_names=SPEC.joints,
+        dt=dt,
+        qpos=q,
+        site_names=SPEC.site_names,
+        site_pos=Kinematics(SPEC).sites(q),
+        human_points=np.full((frames, 4, 3), np.nan),
+        mode="imported",
+        source=f"<sinusoid dt={dt}>",
+    )
+
+
+_STARTS: dict[int, object] = {}
+
+
+def _start(env, clip: int, frame: int, key, noise: bool = False):
+    """env.reset_at, jitted once per env."""
+    if id(env) not in _STARTS:
+        _STARTS[id(env)] = jax.jit(env.reset_at, static_argnames=("noise",))
+    return _STARTS[id(env)](clip, frame, key, noise=noise)
+
+
+@pytest.fixture(scope="module")
+def improved():
+    cfg = default_config("improved", {"reference.init_noise_q": 0.0})
+    env = make_env(cfg, [smooth_reference(0.02), smooth_reference(0.02, frames=25)])
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+@pytest.fixture(scope="module")
+def study():
+    cfg = default_config("study")
+    env = make_env(cfg, [smooth_reference(20 / 240, joints=6)])
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+@pytest.mark.parametrize("name", ["improved", "study"])
+def test_reset_step_finite_with_declared_size(name, request):
+    env, reset, step = request.getfixturevalue(name)
+    state = reset(jax.random.PRNGKey(0))
+    assert state.obs.shape == (env.observation_size,)
+    for i in range(3):
+        state = step(state, 0.3 * jnp.sin(jnp.arange(env.action_size) + i))
+        assert state.obs.shape == (env.observation_size,)
+        assert bool(jnp.all(jnp.isfinite(state.obs))) and bool(jnp.isfinite(state.reward))
+    assert set(state.metrics) >= {f"reward/{n}" for n in env.reward_names} | {"ee_error_m"}
+    assert set(reset(jax.random.PRNGKey(1)).metrics) == set(state.metrics)
+    assert int(state.info["step_count"]) == 3
+
+
+def test_sizes_are_derived(improved, study):
+    env, _, _ = improved
+    nj, f = 7, len(env.config.obs.future_frames)
+    assert env.observation_size == nj + nj + f * nj + nj + 3 + 3 + env.action_size
+    assert env.action_size == 7
+    assert study[0].observation_size == 21 and study[0].action_size == 6
+
+
+def test_determinism_for_a_fixed_key(improved):
+    env, reset, step = improved
+    a, b = reset(jax.random.PRNGKey(7)), reset(jax.random.PRNGKey(7))
+    action = jnp.full(env.action_size, 0.2)
+    a, b = step(a, action), step(b, action)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    np.testing.assert_array_equal(a.info["rng"], b.info["rng"])
+    assert int(a.info["frame"]) == int(b.info["frame"])
+
+
+def test_random_start_frames_cover_the_clips(improved):
+    env, reset, _ = improved
+    starts = {
+        (int(s.info["clip"]), int(s.info["frame"]))
+        for s in (reset(jax.random.PRNGKey(i)) for i in range(12))
+    }
+    assert len(starts) > 6
+    for clip, frame in starts:
+        assert 1 <= frame <= int(env.bank.lengths[clip]) - 1
+
+
+def test_improved_reward_terms_max_at_zero_and_decreasing():
+    sig = default_config("improved").reward.sigmas
+    w = jnp.ones(7)
+
+    def terms(e: float):
+        return rw.improved_terms(
+            jnp.full(7, e),
+            jnp.full(7, 10 * e),
+            jnp.full(3, e / 10),
+            jnp.full((2, 3), e / 10),
+            jnp.full(7, e),
+            w,
+            dict(sig),
+        )
+
+    zero = terms(0.0)
+    assert all(float(v) == pytest.approx(1.0) for v in zero.values())
+    prev = zero
+    for e in (0.01, 0.05, 0.2, 1.0):
+        cur = terms(e)
+        for name in zero:
+            assert 0.0 <= float(cur[name]) < float(prev[name]), name
+        prev = cur
+
+
+def test_study_reward_terms_max_at_zero_and_decreasing():
+    c = jnp.asarray(default_config("study").reward.joint_weights)
+    prev = rw.study_terms(jnp.zeros(6), jnp.zeros(6), jnp.zeros(3), c)
+    assert all(float(v) == 0.0 for v in prev.values())
+    for e in (0.01, 0.1, 1.0):
+        cur = rw.study_terms(jnp.full(6, e), jnp.full(6, e), jnp.full(3, e), c)
+        assert all(float(cur[n]) < float(prev[n]) for n in cur)
+        prev = cur
+    # the study's numbers: -1 * sum c |e| - 0.1 * sum c |e| - 100 |e_ee|
+    e = rw.study_terms(jnp.full(6, 0.1), jnp.full(6, 0.2), jnp.array([0.03, 0.0, 0.04]), c)
+    assert float(e["joint_pos"]) == pytest.approx(-3.21, rel=1e-5)
+    assert float(e["joint_vel"]) == pytest.approx(-6.42, rel=1e-5)
+    assert float(e["ee_pos"]) == pytest.approx(-0.05, rel=1e-5)
+
+
+def test_playing_the_reference_scores_near_the_maximum(improved):
+    env, _, step = improved
+    state = _start(env, 0, 0, jax.random.PRNGKey(0))
+    rewards, ee = [], []
+    for _ in range(int(env.bank.lengths[0]) - 1):
+        state = step(state, jnp.zeros(env.action_size))  # zero residual = PD replay
+        rewards.append(float(state.reward))
+        ee.append(float(state.metrics["ee_error_m"]))
+    best = sum(env.config.reward.scales.values())
+    assert np.mean(rewards) > 0.6 * best  # PD servos lag and sag under gravity a little
+    assert np.mean(ee) < 0.03
+    # a policy that pushes every joint off the reference scores clearly worse
+    state = _start(env, 0, 0, jax.random.PRNGKey(0))
+    bad = []
+    for _ in range(10):
+        state = step(state, jnp.ones(env.action_size))
+        bad.append(float(state.reward))
+    assert np.mean(bad) < np.mean(rewards) - 0.3 * best
+
+
+def _zscore(x: np.ndarray) -> np.ndarray:
+    return (x - x.mean()) / x.std()
+
+
+def test_study_observation_equals_hand_computed_on_a_known_state(study):
+    env, _, step = study
+    k = 5
+    state = _start(env, 0, k, jax.random.PRNGKey(0))
+    q_ref = np.asarray(env.bank.qpos[0, k, :6])
+    # on the reference, at rest relative to it: [q_ref, 0, 0, 0] z-scored as one vector
+    want = _zscore(np.concatenate([q_ref, np.zeros(15)]))
+    np.testing.assert_allclose(state.obs, want, rtol=1e-5, atol=1e-5)
+    # after a step: robot values read back from the MJX data
+    q_prev = np.asarray(state.pipeline_state.qpos[:6])
+    new = step(state, jnp.full(6, 0.05))
+    d = new.pipeline_state
+    q = np.asarray(d.qpos[:6])
+    ee = np.asarray(d.site_xpos[env._sites[3]])
+    ref_ee = np.asarray(env.bank.site_pos[0, k, 3])  # the study scores the shown frame first
+    parts = np.concatenate([q_ref, q_ref - q, (q_ref - q_ref) - (q - q_prev), ref_ee - ee])
+    np.testing.assert_allclose(new.obs, _zscore(parts), rtol=1e-4, atol=1e-4)
+    assert int(new.info["frame"]) == k + 1
+    # the per-part variant and the unnormalised one
+    args = [jnp.asarray(v) for v in (q_ref, q, q_ref - q_ref, q - q_prev, ref_ee, ee)]
+    raw = study_observation(*args, normalise="none")
+    np.testing.assert_allclose(raw, parts, rtol=1e-5, atol=1e-6)
+    per = np.asarray(study_observation(*args, normalise="per_part"))
+    np.testing.assert_allclose(per[18:], _zscore(ref_ee - ee), rtol=1e-4, atol=1e-4)
+
+
+def test_study_smoothing_and_joint7_hold(study):
+    env, _, step = study
+    state = _start(env, 0, 3, jax.random.PRNGKey(0))
+    a1, a2 = jnp.full(6, 0.1), jnp.full(6, -0.1)
+    s1 = step(state, a1)
+    np.testing.assert_allclose(s1.info["target"][:6], 2 * np.pi * 0.1, rtol=1e-6)  # first: a
+    s2 = step(s1, a2)
+    want = 0.03 * (2 * np.pi * -0.1) + 0.97 * (2 * np.pi * 0.1)
+    np.testing.assert_allclose(s2.info["target"][:6], want, rtol=1e-5)
+    assert float(s2.pipeline_state.ctrl[6]) == 0.0  # joint 7: reference value 0, not driven
+
+
+def test_reward_ablation_is_a_config_override():
+    cfg = default_config("improved", {"reward.scales.joint_vel": 0.0})
+    assert cfg.reward.scales.joint_vel == 0.0
+    with pytest.raises(ConfigError, match="unknown config key 'reward.scales.speed'"):
+        default_config("improved", ["reward.scales.speed=1"])
+    with pytest.raises(ConfigError, match=r"unknown terms \['action_rate', 'links'\]"):
+        default_config("improved", ["reward.kind=study"])
+
+
+def test_bad_configs_get_clear_errors():
+    with pytest.raises(ConfigError, match="unknown config key 'reward.scale'"):
+        default_config("improved", ["reward.scale=1"])
+    with pytest.raises(ConfigError, match="expects int"):
+        default_config("improved", ["substeps=fast"])
+    with pytest.raises(ConfigError, match="must be true or false"):
+        default_config("improved", ["randomize.enabled=3"])
+    with pytest.raises(ConfigError, match="action.kind must be one of"):
+        default_config("improved", ["action.kind=torque"])
+    with pytest.raises(ConfigError, match="smoothing"):
+        default_config("study", ["action.smoothing=0"])
+    with pytest.raises(UnknownNameError, match="known: improved, study"):
+        default_config("fast")
+    cfg = apply_overrides(default_config("study"), ["obs.kind=improved"])
+    assert cfg.obs.kind == "improved"  # apply_overrides does not validate; the env does
+    with pytest.raises(ConfigError):
+        default_config("study", ["action.num_joints=7"])
+
+
+def test_reference_for_another_robot_is_rejected(tmp_path):
+    ref = smooth_reference(0.02)
+    ref.robot = "panda"
+    path = ref.save(tmp_path / "panda.npz")
+    with pytest.raises(InputError, match="panda.npz.*robot 'panda'"):
+        make_env(default_config("improved"), [str(path)])
+    with pytest.raises(InputError, match="robot 'panda'"):
+        make_env(default_config("improved"), [ref])
+
+
+def test_reference_dt_must_match_or_be_resampled(tmp_path):
+    path = smooth_reference(0.05).save(tmp_path / "slow.npz")
+    with pytest.raises(InputError, match=r"slow.npz: reference dt 0.05 s differs .*resample"):
+        make_env(default_config("improved"), [str(path)])
+    env = make_env(default_config("improved", {"reference.resample": True}), [str(path)])
+    assert int(env.bank.lengths[0]) == 98  # 39 x 0.05 s / 0.02 s + 1
+    np.testing.assert_allclose(env.bank.qpos[0, ::5], smooth_reference(0.05).qpos[::2], atol=1e-5)
+
+
+def test_compat_device_put_replicated_stacks_copies_on_local_devices():
+    x = {"a": jnp.arange(6.0).reshape(2, 3), "b": jnp.int32(4)}
+    devices = jax.local_devices()
+    out = compat.device_put_replicated(x, devices)
+    np.testing.assert_array_equal(out["a"], np.stack([np.asarray(x["a"])] * len(devices)))
+    np.testing.assert_array_equal(out["b"], np.full(len(devices), 4))
+    assert out["a"].dtype == x["a"].dtype
+    assert {s.device for s in out["a"].addressable_shards} == set(devices)
+    assert all(s.data.shape == (1, 2, 3) for s in out["a"].addressable_shards)
+    added = compat.install()
+    assert hasattr(jax, "device_put_replicated")
+    assert compat.install() == []  # idempotent
+    assert added in ([], ["jax.device_put_replicated"])
+
+
+def test_offset_augmentation_keeps_speeds_and_limits_and_the_originals_first():
+    from moim.envs.reference_bank import build_bank
+
+    ref = smooth_reference(0.02)
+    model = SPEC.load_model("mjx")
+    bank = build_bank(
+        [ref], SPEC, model, 0.02, augment_copies=3, augment_offset_rad=0.4, augment_seed=1
+    )
+    assert bank.num_clips == 4 and bank.names[1].endswith("#offset1")
+    q, q0 = np.asarray(bank.qpos), np.asarray(ref.qpos)
+    np.testing.assert_allclose(q[0], q0, atol=1e-6)  # the reference itself is clip 0
+    lo, hi = SPEC.joint_limits[:, 0], SPEC.joint_limits[:, 1]
+    assert np.all(q >= lo - 1e-6) and np.all(q <= hi + 1e-6)
+    for c in range(1, 4):
+        shift = q[c] - q0
+        inside = (q0 + shift.mean(0) > lo + 0.05) & (q0 + shift.mean(0) < hi - 0.05)
+        assert np.ptp(shift[:, inside.all(0)], axis=0).max() < 1e-5  # a constant offset
+        assert 0 < np.abs(shift.mean(0)).max() <= 0.4 + 1e-6
+    np.testing.assert_allclose(bank.qvel[1], bank.qvel[0])  # same speeds
+    # positions come from FK of the shifted angles
+    np.testing.assert_allclose(
+        np.asarray(bank.site_pos[2]), Kinematics(SPEC).sites(q[2]), atol=1e-5
+    )
+
+
+def test_rollout_compiles_once_per_policy(improved):
+    from moim.envs.rollout import _scan_fn, replay_policy, rollout
+
+    env, _, _ = improved
+    policy = replay_policy(env)
+    a = rollout(env, policy, reference_index=1)
+    assert _scan_fn(env, policy) is _scan_fn(env, policy)
+    b = rollout(env, policy, reference_index=1)
+    np.testing.assert_array_equal(a.qpos, b.qpos)
+    assert a.num_steps == 24

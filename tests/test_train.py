@@ -1,0 +1,162 @@
+"""Training orchestration: configs, segment plan, policy files, and a tiny real PPO run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from moim.errors import ConfigError, InputError
+from moim.motion.reference import ReferenceMotion
+from moim.robots import get_robot
+from moim.robots.kinematics import Kinematics
+from moim.train.config import default_config, steps_per_update
+from moim.train.policy_io import load_policy
+from moim.train.trainer import segment_plan
+
+SPEC = get_robot("iiwa14")
+
+TINY = [
+    "ppo.num_timesteps=2048",
+    "train.checkpoint_every=1024",
+    "ppo.num_envs=8",
+    "ppo.batch_size=8",
+    "ppo.num_minibatches=4",
+    "ppo.unroll_length=8",
+    "ppo.num_updates_per_batch=1",
+    "ppo.num_eval_envs=4",
+    "env.episode_length=16",
+    "train.log_every=512",
+    "ppo.network.policy_hidden_layer_sizes=[16]",
+    "ppo.network.value_hidden_layer_sizes=[16]",
+    "train.final_rollout=false",
+]
+
+
+def _reference(frames: int = 30) -> ReferenceMotion:
+    t = np.arange(frames) * 0.02
+    q = 0.3 * np.sin(2 * np.pi * 0.5 * t[:, None] + np.arange(7))
+    return ReferenceMotion(
+        robot="iiwa14",
+        joint_names=SPEC.joints,
+        dt=0.02,
+        qpos=q,
+        site_names=SPEC.site_names,
+        site_pos=Kinematics(SPEC).sites(q),
+        human_points=np.full((frames, 4, 3), np.nan),
+        mode="imported",
+        source="<sinusoid>",
+    )
+
+
+def test_backend_defaults_and_validation():
+    cpu, gpu = default_config("improved", "cpu"), default_config("improved", "gpu")
+    assert gpu.ppo.num_envs > cpu.ppo.num_envs
+    assert default_config("study").env.substeps == 20
+    with pytest.raises(ConfigError, match="multiple of ppo.num_envs"):
+        default_config("improved", "cpu", ["ppo.num_envs=100"])
+    with pytest.raises(ConfigError, match="unknown config key"):
+        default_config("improved", "cpu", ["ppo.lr=1"])
+    with pytest.raises(ConfigError, match="expects int"):
+        default_config("improved", "cpu", ["ppo.num_envs=1.5"])
+
+
+def test_segment_plan_covers_the_budget_in_whole_updates():
+    cfg = default_config("improved", "cpu", TINY)
+    per = steps_per_update(cfg)
+    assert per == 8 * 4 * 8
+    plan = segment_plan(cfg)
+    assert plan == [1024, 1024] and all(s % per == 0 for s in plan)
+    cfg = default_config("improved", "cpu", [*TINY, "ppo.num_timesteps=2500"])
+    assert sum(segment_plan(cfg)) >= 2500 and all(s % per == 0 for s in segment_plan(cfg))
+
+
+def test_load_policy_rejects_non_policy_folders(tmp_path):
+    with pytest.raises(InputError, match="policy.json is missing"):
+        load_policy(tmp_path)
+    for name in ("policy.json", "config.json"):
+        (tmp_path / name).write_text("{}")
+    (tmp_path / "policy.msgpack").write_bytes(b"")
+    with pytest.raises(InputError, match="expected moim.policy"):
+        load_policy(tmp_path)
+
+
+@pytest.mark.slow
+def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
+    import jax
+
+    from moim import compat
+    from moim.train.trainer import train
+
+    compat.install()
+    cfg = default_config("improved", "cpu", TINY)
+    refs = [_reference()]
+    full = train(cfg, refs, tmp_path / "full", progress=False)
+    assert full.env_steps == 2048
+    # a "killed" run: one segment, then resumed
+    part = train(cfg, refs, tmp_path / "part", progress=False, max_segments=1)
+    assert part.env_steps == 1024 and not (tmp_path / "part" / "policy.msgpack").exists()
+    with pytest.raises(InputError, match="already exists"):
+        train(cfg, refs, tmp_path / "part", progress=False)
+    resumed = train(cfg, refs, tmp_path / "part", progress=False, resume=True)
+    assert resumed.env_steps == 2048
+    a = (tmp_path / "full" / "policy.msgpack").read_bytes()
+    b = (tmp_path / "part" / "policy.msgpack").read_bytes()
+    assert a == b  # identical parameters after resume
+    lines = [json.loads(x) for x in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
+    assert [x["steps"] for x in lines] == [1024, 2048]
+    assert all("ee_error_m" in x and "joint_pos" in x["reward"] for x in lines)
+    assert list((tmp_path / "full" / "tb").iterdir())
+    policy, run_cfg = load_policy(tmp_path / "full")
+    obs = np.zeros(
+        int(json.loads((tmp_path / "full" / "policy.json").read_text())["observation_size"]),
+        np.float32,
+    )
+    act = np.asarray(policy(obs, jax.random.PRNGKey(0)))
+    assert act.shape == (7,) and np.all(np.abs(act) <= 1)
+    assert run_cfg.env.preset == "improved"
+
+
+_TWO_DEVICES = """
+import json, sys
+from moim.train.runtime import configure
+configure("cpu")
+import jax
+from moim import compat
+from moim.train.config import default_config
+from moim.train.trainer import train
+sys.path.insert(0, {tests!r})
+from test_train import TINY, _reference
+compat.install()
+assert jax.local_device_count() == 2, jax.devices()
+cfg = default_config("improved", "cpu", TINY)
+train(cfg, [_reference()], {out!r}, progress=False)
+print(json.dumps({{"devices": jax.local_device_count()}}))
+"""
+
+
+@pytest.mark.slow
+def test_training_spreads_over_two_host_devices_and_loads_on_one(tmp_path):
+    """The multi-device path (Brax pmaps over local devices) on 2 CPU host devices; the
+    policy it saves loads and acts in a 1-device process (this one)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import jax
+
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    code = _TWO_DEVICES.format(tests=str(Path(__file__).parent), out=str(tmp_path / "run"))
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == {"devices": 2}
+    assert jax.local_device_count() == 1
+    policy, _ = load_policy(tmp_path / "run")
+    size = json.loads((tmp_path / "run" / "policy.json").read_text())["observation_size"]
+    act = np.asarray(policy(np.zeros(int(size), np.float32), jax.random.PRNGKey(0)))
+    assert act.shape == (7,) and np.all(np.isfinite(act))
