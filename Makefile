@@ -6,9 +6,9 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.moim-installed
 OUT ?= out/sample
 # Debian packages for offscreen rendering (MUJOCO_GL=egl) of evaluation videos.
-APT_PACKAGES := libegl1 libegl-mesa0 libgl1
+APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri
 
-.PHONY: help setup system-packages demo retarget train eval test test-all lint typecheck assets-check bench clean
+.PHONY: help setup system-packages demo retarget train eval test test-fast lint assets-check bench generalisation ablations clean
 
 help:
 	@echo "make demo       set up (.venv) and run the main job on the bundled sample:"
@@ -20,6 +20,8 @@ help:
 	@echo "make eval       python -m moim.eval (defaults: shipped policy, bundled sample)"
 	@echo "make lint       ruff check + ruff format --check + pyright"
 	@echo "make bench      the CPU benchmarks (numbers go to BENCHMARKS.md)"
+	@echo "make generalisation  train on 3 motions, evaluate on 6 unseen ones (BENCHMARKS.md)"
+	@echo "make ablations  execute experiments/reward_ablations.ipynb"
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -66,8 +68,8 @@ test-fast: setup
 	$(BIN)/python -m pytest -m "not slow"
 
 lint: setup
-	$(BIN)/ruff check moim tests tools benchmarks
-	$(BIN)/ruff format --check moim tests tools benchmarks
+	$(BIN)/ruff check moim tests tools benchmarks experiments
+	$(BIN)/ruff format --check moim tests tools benchmarks experiments
 	$(BIN)/pyright
 
 assets-check: setup
@@ -76,6 +78,28 @@ assets-check: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_retarget.py
 	$(BIN)/python benchmarks/bench_env.py
+	$(BIN)/python benchmarks/bench_extract.py --speed-only
+	MUJOCO_GL=egl $(BIN)/python benchmarks/bench_eval.py
+
+# The generalisation protocol (BENCHMARKS.md): train on sample + dance_a + dance_b, evaluate
+# on the unseen motions beside PD replay and the study-configuration policy.
+generalisation: setup
+	$(BIN)/python benchmarks/generalisation.py prepare
+	$(BIN)/python -m moim.train --out runs/general_improved --reference \
+	    out/generalisation/refs/sample.npz out/generalisation/refs/deepmimic_dance_a.npz \
+	    out/generalisation/refs/deepmimic_dance_b.npz --set ppo.num_timesteps=2000000 $(ARGS)
+	$(BIN)/python -m moim.train --out runs/general_study --config study --reference \
+	    out/generalisation/refs/sample.npz out/generalisation/refs/deepmimic_dance_a.npz \
+	    out/generalisation/refs/deepmimic_dance_b.npz --set env.reference.resample=true \
+	    --set ppo.num_timesteps=1000000 $(ARGS)
+	$(BIN)/python benchmarks/generalisation.py evaluate --run runs/general_improved \
+	    --study-run runs/general_study
+
+# Execute the reward-ablation notebook in place (CPU, ~40 min).
+ablations: setup
+	$(BIN)/python experiments/build_reward_ablations.py
+	$(BIN)/ruff format experiments/reward_ablations.ipynb
+	cd experiments && ../$(BIN)/jupyter execute --inplace --timeout=7200 reward_ablations.ipynb
 
 clean:
 	rm -rf $(VENV) out runs .pytest_cache .ruff_cache

@@ -35,17 +35,46 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", choices=("right", "left"), default="right")
     p.add_argument("--out", type=Path, help="output folder (default: out/<input name>)")
     p.add_argument("--format", help="motion format for non-video input (default: detected)")
-    p.add_argument("--mode", choices=("improved", "faithful"), default="improved",
-                   help="retargeting mode (default: improved)")
-    p.add_argument("--config", choices=("improved", "study"), default="improved",
-                   help="training env preset (default: improved)")
-    p.add_argument("--retarget-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="retargeting override (repeatable)")
-    p.add_argument("--train-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="training override (repeatable), e.g. ppo.num_timesteps=2000000")
+    p.add_argument(
+        "--mode",
+        choices=("improved", "faithful"),
+        default="improved",
+        help="retargeting mode (default: improved)",
+    )
+    p.add_argument(
+        "--config",
+        choices=("improved", "study"),
+        default="improved",
+        help="training env preset (default: improved)",
+    )
+    p.add_argument(
+        "--retarget-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="retargeting override (repeatable)",
+    )
+    p.add_argument(
+        "--train-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="training override (repeatable), e.g. ppo.num_timesteps=2000000",
+    )
     p.add_argument("--backend", choices=("auto", "cpu", "gpu"), default="auto")
-    p.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
-                   help="render the evaluation video (default: on)")
+    p.add_argument(
+        "--video",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="render the evaluation video (default: on)",
+    )
+    p.add_argument(
+        "--video-seconds",
+        type=float,
+        default=30.0,
+        help="render the first seconds of the evaluation (default 30; references "
+        "are slowed to the robot's speed limits, so they run for minutes)",
+    )
     p.add_argument("--force", action="store_true", help="redo every stage")
 
 
@@ -72,8 +101,7 @@ class StageLog:
                 self.entries = {}
 
     def fresh(self, stage: str, key: dict[str, Any], output: Path) -> bool:
-        return (not self.force and output.exists()
-                and self.entries.get(stage, {}).get("key") == key)
+        return not self.force and output.exists() and self.entries.get(stage, {}).get("key") == key
 
     def record(self, stage: str, key: dict[str, Any], **extra: Any) -> None:
         from moim.io import write_json
@@ -121,15 +149,20 @@ def run(args: argparse.Namespace) -> int:
         from moim.retarget import retarget
         from moim.retarget.quality import format_report
 
-        ref = retarget(HumanMotion.load(motion_path), mode=args.mode,
-                       overrides=args.retarget_set or None)
+        ref = retarget(
+            HumanMotion.load(motion_path), mode=args.mode, overrides=args.retarget_set or None
+        )
         print(format_report(ref.quality))
         ref.save(ref_path)
         log.record("reference", key)
 
     run_dir = out / "run"
-    key = {"reference": file_digest(ref_path), "config": args.config, "set": args.train_set,
-           "backend": backend}
+    key = {
+        "reference": file_digest(ref_path),
+        "config": args.config,
+        "set": args.train_set,
+        "backend": backend,
+    }
     if log.fresh("train", key, run_dir / "policy.json"):
         print(f"[3/4] train: cached {run_dir}")
     else:
@@ -142,8 +175,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"[3/4] train: {args.config} config{' (resuming)' if resume else ''} -> {run_dir}")
         from moim.cli import main as moim_main
 
-        argv = ["--reference", str(ref_path), "--config", args.config, "--out", str(run_dir),
-                "--backend", backend, *sum((["--set", s] for s in args.train_set), [])]
+        argv = [
+            "--reference",
+            str(ref_path),
+            "--config",
+            args.config,
+            "--out",
+            str(run_dir),
+            "--backend",
+            backend,
+            *sum((["--set", s] for s in args.train_set), []),
+        ]
         if resume:
             argv.append("--resume")
         rc = moim_main(["train", *argv])
@@ -152,16 +194,29 @@ def run(args: argparse.Namespace) -> int:
         log.record("train", key, complete=True)
 
     eval_dir = out / "eval"
-    key = {"run": file_digest(run_dir / "policy.msgpack"), "reference": file_digest(ref_path),
-           "video": args.video}
+    key = {
+        "run": file_digest(run_dir / "policy.msgpack"),
+        "reference": file_digest(ref_path),
+        "video": args.video,
+        "video_seconds": args.video_seconds,
+    }
     if log.fresh("eval", key, eval_dir / "metrics.json"):
         print(f"[4/4] eval: cached {eval_dir / 'metrics.json'}")
     else:
         print("[4/4] eval: policy vs PD replay")
         from moim.eval.cli import main as eval_main
 
-        argv = ["--run", str(run_dir), "--reference", str(ref_path), "--out", str(eval_dir),
-                "--video" if args.video else "--no-video"]
+        argv = [
+            "--run",
+            str(run_dir),
+            "--reference",
+            str(ref_path),
+            "--out",
+            str(eval_dir),
+            "--video" if args.video else "--no-video",
+            "--video-seconds",
+            str(args.video_seconds),
+        ]
         if is_video:
             argv += ["--source-video", str(src)]
         rc = eval_main(argv)

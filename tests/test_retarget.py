@@ -325,3 +325,18 @@ def test_cli_bad_inputs_write_nothing(tmp_path, capsys):
         assert words in err and (path.name in err or "format" in err), err
         assert not out.exists()
         assert not list(tmp_path.glob(f".out_{path.stem}*")), "temporary file left behind"
+
+
+@pytest.mark.slow
+def test_shipped_sample_reference_is_what_moim_retarget_makes():
+    """data/samples/seed/sample_video_reference_improved.npz (the default reference of
+    training and evaluation) must be regenerated when retargeting changes."""
+    from moim.motion.reference import ReferenceMotion
+    from moim.paths import SAMPLE_H36M, SAMPLES_DIR
+    from moim.retarget import retarget
+    from moim.sources import load_motion
+
+    shipped = ReferenceMotion.load(SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz")
+    fresh = retarget(load_motion(SAMPLE_H36M), mode="improved")
+    assert fresh.num_frames == shipped.num_frames and fresh.dt == shipped.dt
+    np.testing.assert_allclose(fresh.qpos, shipped.qpos, atol=1e-6)

@@ -29,7 +29,7 @@ from moim.paths import SAMPLES_DIR
 
 help = "evaluate a policy on reference motions against baselines (metrics.json, plots, video)"
 
-SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_qpos6.npz"
+SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
 POLICY = "policy"
 STUDY_RUN = "study_run"
 
@@ -50,7 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="REF.npz",
         help="reference motions (moim.reference_motion .npz, or the study's qpos "
         "(T, 6) .npz); default: the bundled sample, "
-        "data/samples/seed/sample_video_reference_qpos6.npz",
+        "data/samples/seed/sample_video_reference_improved.npz (moim retarget of the study video)",
     )
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default: runs/eval/<run name>)"

@@ -75,12 +75,16 @@ def load_run(path: Path) -> PolicyRun:
 
 
 def env_config(run: PolicyRun, resample: bool = False) -> Any:
-    """The env config of ``run``; with ``resample``, references of another dt are resampled."""
-    if not resample:
-        return run.env_config
+    """The env config of ``run`` for evaluation: no training augmentation; with
+    ``resample``, references of another dt are resampled."""
     from moim.config import apply_overrides
 
-    return apply_overrides(run.env_config, {"reference.resample": True})
+    cfg = run.env_config
+    if "augment_copies" in cfg.reference:
+        cfg = apply_overrides(cfg, {"reference.augment_copies": 0})
+    if resample:
+        cfg = apply_overrides(cfg, {"reference.resample": True})
+    return cfg
 
 
 def make_env(
