@@ -150,18 +150,9 @@ def parse_thresholds(items: list[str]):
 
 def load_reference(path: Path, robot: str | None):
     """A ReferenceMotion from a moim reference file or the study's qpos (T, 6) file."""
-    from moim.io import read_npz
-    from moim.motion.reference import FORMAT, ReferenceMotion
-    from moim.sources.study_reference import load_study_reference
+    from moim.sources.study_reference import load_any_reference
 
-    data = read_npz(path)
-    if "format" in data:
-        if str(data["format"]) != FORMAT:
-            raise InputError(path, f"is a {str(data['format'])!r} file, expected a {FORMAT!r}")
-        return ReferenceMotion.load(path, robot=robot)
-    if "qpos" in data:
-        return load_study_reference(path, robot=robot or "iiwa14")
-    raise InputError(path, f"not a reference motion (keys: {', '.join(sorted(data)) or 'none'})")
+    return load_any_reference(path, robot)
 
 
 def default_policy() -> Path:

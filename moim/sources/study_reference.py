@@ -66,3 +66,18 @@ def load_study_reference(
             "max_limit_violation_rad": 0.0 if clip_to_limits else max_violation,
         },
     )
+
+
+def load_any_reference(path: str | Path, robot: str | None = None) -> ReferenceMotion:
+    """A :class:`ReferenceMotion` from a moim reference file or the study's qpos (T, 6)
+    file; anything else is an :class:`InputError` naming the file."""
+    from moim.motion.reference import FORMAT
+
+    data = read_npz(path)
+    if "format" in data:
+        if str(data["format"]) != FORMAT:
+            raise InputError(path, f"is a {str(data['format'])!r} file, expected a {FORMAT!r}")
+        return ReferenceMotion.load(path, robot=robot)
+    if "qpos" in data:
+        return load_study_reference(path, robot=robot or "iiwa14")
+    raise InputError(path, f"not a reference motion (keys: {', '.join(sorted(data)) or 'none'})")

@@ -59,14 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_reference(path: str | Path):
     """A ReferenceMotion from a moim reference file or the study's qpos6 file."""
-    from moim.io import read_npz
-    from moim.motion.reference import ReferenceMotion
-    from moim.sources.study_reference import load_study_reference
+    from moim.sources.study_reference import load_any_reference
 
-    data = read_npz(path)
-    if "format" not in data and "qpos" in data:
-        return load_study_reference(path)
-    return ReferenceMotion.load(path)
+    return load_any_reference(path)
 
 
 def default_references() -> tuple[list, list[str]]:
