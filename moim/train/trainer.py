@@ -104,7 +104,6 @@ def train(
     ``max_segments`` stops after that many segments of this call (tests use it to simulate a
     kill). Call :func:`moim.compat.install` and set XLA flags before (``moim.train.cli`` does).
     """
-    import jax
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import train as ppo
 
@@ -216,7 +215,6 @@ def train(
         write_json(
             run_dir / "final.json", {"env_steps": step, "train_wall_time_s": wall, **result.final}
         )
-    del jax
     return result
 
 
