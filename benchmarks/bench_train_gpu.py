@@ -54,6 +54,11 @@ def main() -> int:
         help="accuracy goal: mean evaluation end-effector error [m]",
     )
     ap.add_argument("--evals", type=int, default=10, help="evaluations during training")
+    ap.add_argument(
+        "--compile-cache",
+        help="persistent XLA compilation cache folder (as `moim train` uses); a second run "
+        "with the same settings then measures the warm-cache compile time",
+    )
     ap.add_argument("--out", type=Path, default=Path("/tmp/moim_bench_gpu"))
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
@@ -68,13 +73,22 @@ def main() -> int:
     from moim import compat
 
     compat.install()
+    if args.compile_cache:
+        from moim.train.runtime import enable_compile_cache
+
+        enable_compile_cache(args.compile_cache)
     dev = jax.devices()[0]
     print(
         f"jax {jax.__version__}, backend {jax.default_backend()} ({dev.device_kind}), "
         f"moim backend defaults: {backend}",
         flush=True,
     )
-    summary: dict = {"device": dev.device_kind, "jax": jax.__version__, "preset": args.preset}
+    summary: dict = {
+        "device": dev.device_kind,
+        "jax": jax.__version__,
+        "preset": args.preset,
+        "compile_cache": args.compile_cache,
+    }
 
     from moim.envs import default_config as env_config
 

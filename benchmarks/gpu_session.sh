@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
 # One lent-GPU session of moim benchmarks, in parts that each fit one 10-minute device call.
 #
-#   bash benchmarks/gpu_session.sh PART        (PART: speed | general | study)
+#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | general | grasp | study)
 #
 # Run from the repository root on the GPU machine, with .whl/ (../shared/tools/device_wheels.sh
 # + tqdm) and the generalisation references in gpu_refs/ carried (benchmarks/generalisation.py
 # --prepare writes them). Results go to $OUT (default /tmp/moim_gpu): logs, bench JSON and
 # run folders without their checkpoints, packed as one results-PART.tar.gz.
-#   speed:   raw env steps/s vs batch (study: 20 x 1/240 s; improved: 5 x 4 ms);
+#   speed:   raw MJX physics ceiling (arm without contacts) and the gripper scene; env
+#            steps/s vs batch and substeps (study: 20 x 1/240 s; improved: 5 x 4 ms);
+#   accuracy: `make train`'s default (improved, bundled sample) with the GPU defaults: compile,
+#            steady steps/s and wall time to a mean evaluation ee error below 1 cm;
 #   general: the generalisation protocol's training run (sample + dance_a + dance_b), improved
 #            preset with the GPU defaults (20M env steps);
+#   grasp:   the gripper scene's physics at 8192 envs, then `moim train --config grasp` (the
+#            bundled box lift) with the GPU defaults, its final.json = 100 held-out placements;
 #   study:   the same motions with the study preset (equal budget), then the study preset on
 #            the study's own reference with the study's 2e6-step budget.
 set -uo pipefail
-part=${1:?usage: gpu_session.sh speed|general|study}
+part=${1:?usage: gpu_session.sh speed|accuracy|general|grasp|study}
+shift  # the rest: extra arguments for the accuracy run (e.g. --set ppo.num_timesteps=...)
 OUT=${OUT:-/tmp/moim_gpu}
 mkdir -p "$OUT/$part"
 log="$OUT/$part/log.txt"
@@ -34,14 +40,38 @@ train() {  # train NAME ARGS...: a moim.train run into $OUT/$part/NAME, timed
 }
 case $part in
 speed)
-  timeout 80 python3 benchmarks/bench_train_gpu.py --preset study --skip-train \
-    --batch 8192 32768 65536 --substeps 20 --env-steps 20 --out "$OUT/$part/env_study" 2>&1 | tee -a "$log"
-  timeout 40 python3 benchmarks/bench_train_gpu.py --preset improved --skip-train \
-    --batch 32768 --substeps 5 --env-steps 20 --out "$OUT/$part/env_improved" 2>&1 | tee -a "$log"
+  timeout 70 python3 benchmarks/bench_grasp.py --scenes arm --num-envs 8192 65536 --steps 100 \
+    --json "$OUT/$part/physics_arm.json" 2>&1 | grep -v warp | tee -a "$log"
+  timeout 60 python3 benchmarks/bench_grasp.py --scenes grasp --num-envs 1024 8192 --steps 50 \
+    --json "$OUT/$part/physics_grasp.json" 2>&1 | grep -v warp | tee -a "$log"
+  timeout 110 python3 benchmarks/bench_train_gpu.py --preset study --skip-train \
+    --batch 8192 32768 65536 --substeps 20 --env-steps 20 --out "$OUT/$part/env_study" 2>&1 \
+    | grep -v warp | tee -a "$log"
+  timeout 110 python3 benchmarks/bench_train_gpu.py --preset improved --skip-train \
+    --batch 8192 32768 --substeps 5 20 --env-steps 20 --out "$OUT/$part/env_improved" 2>&1 \
+    | grep -v warp | tee -a "$log"
+  ;;
+accuracy)
+  # cold: empty compilation cache (what a first `make train` on a fresh machine pays); warm:
+  # the same run again with the cache the cold one filled (its first lines suffice)
+  rm -rf /tmp/moim_cc
+  timeout "${RUN_LIMIT_S:-330}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+    --evals 20 --compile-cache /tmp/moim_cc --out "$OUT/$part/cold" "$@" 2>&1 | grep -v warp | tee -a "$log"
+  if [ "${WARM_LIMIT_S:-100}" -gt 0 ]; then
+    timeout "${WARM_LIMIT_S:-100}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+      --evals 20 --compile-cache /tmp/moim_cc --out "$OUT/$part/warm" "$@" 2>&1 | grep -v warp | tee -a "$log"
+  fi
+  find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 general)
   train general_improved --reference gpu_refs/sample.npz gpu_refs/deepmimic_dance_a.npz \
     gpu_refs/deepmimic_dance_b.npz --set ppo.num_timesteps=${STEPS:-20000000} \
+    --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=8
+  ;;
+grasp)
+  timeout "${BENCH_LIMIT_S:-70}" python3 benchmarks/bench_grasp.py --scenes grasp --num-envs 8192 --steps 20 \
+    --json "$OUT/$part/physics_grasp_8192.json" 2>&1 | grep -v warp | tee -a "$log"
+  train grasp_box_lift --config grasp --set ppo.num_timesteps=${STEPS:-20000000} \
     --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=8
   ;;
 study)

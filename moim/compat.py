@@ -10,28 +10,26 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+# The axis name of Brax PPO's pmap (``_PMAP_AXIS_NAME`` in brax/training/agents/ppo/train.py).
+# pmap's outputs carry a mesh with this axis name; replicated inputs must carry the same one,
+# or the training step and the evaluation compile a second time (~70 s on an H100) when the
+# first epoch's outputs come back with a different sharding.
+BRAX_PMAP_AXIS = "i"
+
 
 def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
     """Copy every leaf of ``x`` to each device: leaves get a leading axis of
-    ``len(devices)``, one copy per device, sharded along it (what ``jax.pmap`` consumes)."""
+    ``len(devices)``, one copy per device, sharded along it exactly as ``jax.pmap`` with
+    axis name :data:`BRAX_PMAP_AXIS` returns its outputs (the copies are made by such a
+    pmap, so their types, shardings included, equal those of Brax's later training states)."""
     import jax
     import jax.numpy as jnp
-    import numpy as np
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     devices = list(devices)
     if not devices:
         raise ValueError("device_put_replicated needs at least one device")
-    sharding = NamedSharding(Mesh(np.array(devices), ("devices",)), PartitionSpec("devices"))
-
-    def put(leaf: Any) -> Any:
-        leaf = jnp.asarray(leaf)
-        shards = [jax.device_put(leaf[None], d) for d in devices]
-        return jax.make_array_from_single_device_arrays(
-            (len(devices), *leaf.shape), sharding, shards
-        )
-
-    return jax.tree_util.tree_map(put, x)
+    stacked = jax.tree_util.tree_map(lambda leaf: jnp.stack([jnp.asarray(leaf)] * len(devices)), x)
+    return jax.pmap(lambda t: t, axis_name=BRAX_PMAP_AXIS, devices=devices)(stacked)
 
 
 def install() -> list[str]:

@@ -276,6 +276,19 @@ def test_compat_device_put_replicated_stacks_copies_on_local_devices():
     assert added in ([], ["jax.device_put_replicated"])
 
 
+def test_replicated_state_has_the_type_of_brax_pmap_outputs():
+    """Brax's training step is pmapped with axis name BRAX_PMAP_AXIS; if the replicated
+    initial state's type (sharding included) differed from the step's outputs, the step
+    would compile twice (measured: +23 s on CPU, ~+70 s on an H100)."""
+    x = {"w": jnp.ones((3, 2)), "n": jnp.uint32(7)}
+    rep = compat.device_put_replicated(x, jax.local_devices())
+    step = jax.pmap(lambda t: jax.tree.map(lambda v: v + 1, t), axis_name=compat.BRAX_PMAP_AXIS)
+    out = step(rep)
+    for k in x:
+        assert jax.typeof(rep[k]) == jax.typeof(out[k])
+        assert rep[k].sharding == out[k].sharding
+
+
 def test_offset_augmentation_keeps_speeds_and_limits_and_the_originals_first():
     from moim.envs.reference_bank import build_bank
 

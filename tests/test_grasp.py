@@ -189,7 +189,11 @@ def test_grasp_env_jit_reset_step_finite():
     ref = _ref(t=t)
     ref = ReferenceMotion(**{**ref.__dict__, "qpos": q_up + s * (q_down - q_up), "qvel": None})
     env = GraspEnv(default_config(["episode_length=10"]), [ref])
-    assert env.action_size == 8 and int(env.grasp_frame[0]) in (19, 20)
+    assert env.action_size == 7 and int(env.grasp_frame[0]) in (19, 20)  # gripper: reference
+    assert GraspEnv(default_config(["action.gripper=policy"]), [ref]).action_size == 8
+    g = int(env.grasp_frame[0])
+    starts = [int(jax.jit(env.reset)(jax.random.PRNGKey(i)).info["frame"]) - 1 for i in range(8)]
+    assert all(max(g - 100, 0) <= f <= g - 10 for f in starts)
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     assert state.obs.shape == (env.observation_size,)
     step = jax.jit(env.step)
@@ -198,3 +202,83 @@ def test_grasp_env_jit_reset_step_finite():
     assert state.obs.shape == (env.observation_size,)
     assert np.isfinite(np.asarray(state.obs)).all() and np.isfinite(float(state.reward))
     assert set(env.reward_names) <= {k.removeprefix("reward/") for k in state.metrics}
+    # the object's y edge (its held width) faces the fingers at the grasp frame
+    from moim.grasp.scene import grasp_yaw
+
+    yaw = grasp_yaw(np.asarray(env.bank.qpos[0, g]))
+    q0 = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(3)).pipeline_state.qpos)
+    quat = q0[env._obj_qadr + 3 : env._obj_qadr + 7]
+    assert abs(2 * np.arctan2(quat[3], quat[0]) - yaw) <= 0.2 + 1e-5  # +- yaw_noise_rad
+
+
+def test_grasp_episode_metrics_by_hand():
+    """success = held at some step, never dropped, still held at the last alive step of the
+    carry window (hand closed after the first grasp); errors are means over held steps."""
+    from moim.grasp.evaluate import episode_metrics, summarise
+
+    T = 6
+    z = np.zeros((3, T))
+    r = {
+        "alive": np.array([[1, 1, 1, 1, 1, 1], [1, 1, 1, 1, 0, 0], [1, 1, 1, 1, 1, 1]], float),
+        "grasped": np.array([[0, 1, 1, 1, 1, 1], [0, 1, 1, 0, 0, 0], [0, 0, 0, 0, 0, 0]], float),
+        "dropped": np.array([[0, 0, 0, 0, 0, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 0, 0]], float),
+        "closed_ref": np.ones((3, T)),
+        "ee_error_m": np.full((3, T), 0.01) + np.array([[0, 0.02, 0, 0, 0, 0]] * 3),
+        "place_error_m": z + 0.05,
+        "object_lift_m": z + 0.1,
+        "frame": np.tile(np.arange(T), (3, 1)),
+        "clip": np.zeros(3, int),
+    }
+    m = episode_metrics(r, release_frames=np.array([100]))
+    assert m["success"].tolist() == [True, False, False]
+    assert m["grasped"].tolist() == [True, True, False]
+    assert m["dropped"].tolist() == [False, True, False]
+    np.testing.assert_allclose(m["carry_ee_error_m"][0], (0.03 + 4 * 0.01) / 5)
+    assert np.isnan(m["carry_ee_error_m"][2]) and np.isnan(m["place_error_m"]).all()
+    s = summarise(m)
+    assert s["success_rate"] == pytest.approx(1 / 3) and s["drop_rate"] == pytest.approx(1 / 3)
+
+
+@pytest.mark.slow
+def test_eval_command_on_a_grasp_policy_writes_grasp_metrics(tmp_path):
+    """``moim.eval`` on a (real, untrained) grasp policy folder: the grasp report, with the
+    policy and replay on held-out placements of the bundled box lift, goals and per-episode
+    values; nothing of the imitation report."""
+    import json
+
+    from moim.eval import cli
+    from moim.grasp.env import make_env
+    from moim.train.cli import GRASP_REFERENCE
+    from moim.train.config import default_config
+    from moim.train.policy_io import _template, save_policy
+
+    cfg = default_config(
+        "grasp", "cpu", ["env.episode_length=60", "env.reference.eval_lead_frames=20"]
+    )
+    env = make_env(cfg.env, [GRASP_REFERENCE])
+    meta = {
+        "observation_size": env.observation_size,
+        "action_size": env.action_size,
+        "normalize_observations": True,
+        "network": cfg.ppo.network.to_dict(),
+    }
+    _, params = _template(meta)
+    folder = save_policy(
+        tmp_path / "grasp_policy",
+        params,
+        config=cfg,
+        observation_size=env.observation_size,
+        action_size=env.action_size,
+        steps=0,
+    )
+    assert cli.run_task(folder) == "grasp"
+    out = tmp_path / "eval"
+    assert cli.main(["--run", str(folder), "--episodes", "3", "--no-video", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["task"] == "grasp" and set(m["controllers"]) == {"policy", "replay"}
+    for s in m["controllers"].values():
+        assert s["episodes"] == 3 and 0.0 <= s["success_rate"] <= s["grasp_rate"] <= 1.0
+        assert 0.0 < s["ee_error_m"] < 0.3  # tracking the box lift, not diverging
+    assert len(m["policy_episodes"]["success"]) == 3
+    assert m["goals"]["success_rate_min"] == 0.9 and isinstance(m["goals"]["success_met"], bool)
+    assert cli.main(["--run", str(folder), "--episodes", "0", "--no-video", "--out", str(out)]) == 2

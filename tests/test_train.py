@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from moim.errors import ConfigError, InputError
+from moim.errors import ConfigError, InputError, UnknownNameError
 from moim.motion.reference import ReferenceMotion
 from moim.robots import get_robot
 from moim.robots.kinematics import Kinematics
@@ -60,6 +60,19 @@ def test_backend_defaults_and_validation():
         default_config("improved", "cpu", ["ppo.lr=1"])
     with pytest.raises(ConfigError, match="expects int"):
         default_config("improved", "cpu", ["ppo.num_envs=1.5"])
+
+
+def test_grasp_preset_is_the_grasp_task_with_imitation_ppo():
+    from moim.train.tasks import task_of
+
+    g = default_config("grasp", "cpu")
+    assert task_of(g.env) == "grasp" and g.env.robot == "iiwa14_gripper"
+    assert task_of(default_config("improved").env) == "imitate"
+    assert g.ppo.discounting == default_config("improved").ppo.discounting
+    with pytest.raises(ConfigError, match="max_lead_frames"):
+        default_config("grasp", "cpu", ["env.reference.max_lead_frames=5"])  # < min_lead 10
+    with pytest.raises(UnknownNameError, match="config preset"):
+        default_config("grasping")
 
 
 def test_segment_plan_covers_the_budget_in_whole_updates():

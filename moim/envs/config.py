@@ -99,7 +99,9 @@ def _improved() -> dict[str, Any]:
         "kind": "residual",  # target = q_ref[next] + scale * a
         "num_joints": 7,
         "scale": 0.3,  # [rad] largest residual
-        "smoothing": 1.0,
+        # low-pass on the servo targets (a_hat = 0.5 a + 0.5 a_hat): without it the policy
+        # chatters (joint jerk 4.9k rad/s^3 vs 27 with it on the sample; BENCHMARKS.md)
+        "smoothing": 0.5,
         "latency_steps": 0,
     }
     cfg["obs"] = {"kind": "improved", "study_normalise": "none", "future_frames": [1, 2, 4, 8]}

@@ -12,6 +12,10 @@ trained with the study-faithful configuration), and writes to ``--out``:
 
 ``--rollout CONTROLLER=FILE.npz`` (repeatable) evaluates saved rollouts instead of running.
 Everything is checked before anything is written; files are written atomically.
+
+A grasp policy (``moim train --config grasp``) is evaluated on ``--episodes`` held-out object
+placements instead (grasp-and-carry success, drops, tracking error while carrying,
+placement error, an MP4 of a carried object): :mod:`moim.eval.grasp_report`.
 """
 
 from __future__ import annotations
@@ -102,6 +106,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--robot", default="iiwa14", help="robot for --rollout files (default iiwa14)")
     p.add_argument(
+        "--episodes",
+        type=int,
+        default=100,
+        help="grasp policies: held-out object placements to evaluate (default 100)",
+    )
+    p.add_argument(
         "--set",
         action="append",
         default=[],
@@ -171,6 +181,21 @@ def default_policy() -> Path:
         POLICIES_DIR,
         f"several policies ({', '.join(p.name for p in found)}); pass --run to pick one",
     )
+
+
+def run_task(run_path: Path) -> str:
+    """The task ("imitate" or "grasp") of a run or policy folder (from its config.json)."""
+    import json
+
+    from moim.train.tasks import task_of
+
+    cfg_path = run_path / "config.json"
+    if not cfg_path.is_file():
+        return "imitate"  # load_run names what is missing
+    try:
+        return task_of(json.loads(cfg_path.read_text()).get("env", {}))
+    except (json.JSONDecodeError, AttributeError) as e:
+        raise InputError(cfg_path, f"unreadable run config: {e}") from None
 
 
 def _names(paths: list[Path]) -> list[str]:
@@ -367,6 +392,11 @@ def run(args: argparse.Namespace) -> int:
         from moim.eval.controllers import prepare_runtime
 
         prepare_runtime()
+        run_path = args.run if args.run is not None else default_policy()
+        if run_task(run_path) == "grasp":
+            from moim.eval.grasp_report import run_grasp
+
+            return run_grasp(args, run_path)
         controllers, refs, info = rollouts_from_policies(args, parse_baselines(args.baselines))
     policy = POLICY if POLICY in controllers else next(iter(controllers))
     spec = get_robot(next((ref.robot for _, ref in refs.values()), args.robot))

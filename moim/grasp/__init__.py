@@ -6,7 +6,11 @@ up the object placed where the demonstrated hand closed.
   the compiled grasp scene.
 * :mod:`moim.grasp.detection` -- grasp detection for MuJoCo C data and (pure JAX) mjx.Data.
 * :mod:`moim.grasp.scripted` -- a scripted pick (IK + servos) in MuJoCo C.
-* :mod:`moim.grasp.env` -- the MJX imitate-and-grasp environment (Brax ``Env``).
+* :mod:`moim.grasp.env` -- the MJX imitate-and-grasp environment (Brax ``Env``), trained by
+  ``moim train --config grasp`` (:mod:`moim.train.tasks`).
+* :mod:`moim.grasp.evaluate` -- held-out placements: grasp-and-carry success, drops,
+  tracking error while carrying, placement error (``moim eval`` on a grasp run).
+* :mod:`moim.grasp.render` -- the MP4 of one grasp episode.
 
 Heavy imports (jax, mjx, brax) live in ``detection``/``env`` only.
 """

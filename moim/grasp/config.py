@@ -21,6 +21,7 @@ GRIPPER_MODES = ("policy", "reference")
 
 def _default() -> dict[str, Any]:
     return {
+        "task": "grasp",  # what moim.train builds (the imitation presets have no task key)
         "robot": "iiwa14_gripper",
         "physics_dt": 0.004,  # [s]
         "substeps": 5,  # control dt 20 ms
@@ -28,14 +29,21 @@ def _default() -> dict[str, Any]:
         "solver": {"iterations": 20, "ls_iterations": 10},  # MJX Newton solver
         "reference": {
             "resample": False,
-            "random_start": True,  # start in [0, grasp_frame - min_lead_frames]
+            # training: start in [grasp_frame - max_lead_frames, grasp_frame - min_lead_frames]
+            # (max_lead_frames 0: from the clip start); evaluation (random_start false):
+            # start at grasp_frame - eval_lead_frames
+            "random_start": True,
             "min_lead_frames": 10,  # control steps before the grasp frame at least
+            "max_lead_frames": 100,
+            "eval_lead_frames": 50,
             "min_reach_x": 0.3,  # [m] placement rule without a hand channel
         },
         "action": {
             "scale": 0.3,  # [rad] residual on the next reference frame's joint angles
-            "gripper": "policy",  # policy: last action dim -1 open .. +1 closed;
-            # reference: the gripper follows the reference hand state, action size 7
+            # reference: the gripper follows the reference hand state (the hand channel of a
+            # video, or the placement rule's closed window for mocap), action size 7;
+            # policy: an 8th action, -1 open .. +1 closed
+            "gripper": "reference",
         },
         "object": {
             "shape": "box",
@@ -47,6 +55,8 @@ def _default() -> dict[str, Any]:
             "mass_range": [0.1, 0.5],
             "friction_range": [0.6, 1.2],
             "offset_xy": 0.02,  # [m] uniform +- offset of the placement
+            # the object's yaw faces its y edge to the fingers at the grasp frame, +- this
+            "yaw_noise_rad": 0.2,
         },
         "obs": {"future_frames": [1, 2, 4, 8]},
         "reward": {
@@ -79,6 +89,15 @@ def default_config(overrides: Iterable[str] | dict | None = None) -> ConfigDict:
 
 def validate(cfg: ConfigDict) -> None:
     """Reject bad values, naming the key (object values via :class:`ObjectParams`)."""
+    if cfg.get("task", "grasp") != "grasp":
+        raise ConfigError(f"task must be 'grasp' in the grasp env config, got {cfg.task!r}")
+    ref = cfg.reference
+    if int(ref.min_lead_frames) < 0 or int(ref.get("eval_lead_frames", 0)) < 0:
+        raise ConfigError("reference.min_lead_frames and eval_lead_frames must be >= 0")
+    if int(ref.get("max_lead_frames", 0)) and int(ref.max_lead_frames) < int(ref.min_lead_frames):
+        raise ConfigError(
+            "reference.max_lead_frames must be 0 (from the clip start) or >= min_lead_frames"
+        )
     if cfg.action.gripper not in GRIPPER_MODES:
         raise ConfigError(
             f"action.gripper must be one of {', '.join(GRIPPER_MODES)}; got {cfg.action.gripper!r}"

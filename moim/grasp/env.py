@@ -17,6 +17,12 @@ Reward terms (each weighted by ``reward.scales[name]``, logged as ``reward/<name
 * ``hold``       1 while grasped (both fingers + off the table) and the hand is closed.
 * ``place``      exp(-|x_obj - x_place|^2 / s^2) from the release frame on [m].
 
+Episodes start ``reference.min_lead_frames``..``max_lead_frames`` control steps before the
+clip's grasp frame (evaluation: ``eval_lead_frames``). The object's yaw turns its y edge (the
+held width) to the fingers' closing axis at the grasp frame, +- ``object.yaw_noise_rad``.
+The gripper follows the reference hand state (``action.gripper=reference``, the default) or
+an 8th action (``policy``).
+
 Termination: clip end; drop (grasped before, the reference hand still closed, object more
 than ``termination.drop_distance_m`` from the grasp site); flange error above
 ``termination.ee_error_m``.
@@ -41,7 +47,7 @@ from moim.errors import InputError
 from moim.grasp.assets import COMPATIBLE_ROBOTS, gripper_assets
 from moim.grasp.config import REWARD_TERMS, nominal_object, validate
 from moim.grasp.detection import GraspIds, grasp_state_mjx
-from moim.grasp.scene import build_scene, grasp_frames, grasp_site_path
+from moim.grasp.scene import build_scene, grasp_frames, grasp_site_path, grasp_yaw
 from moim.motion.reference import ReferenceMotion
 from moim.robots import get_robot
 
@@ -103,7 +109,7 @@ class GraspEnv(Env):
     def _placements(self, refs: Sequence[ReferenceMotion]) -> None:
         """Per-clip grasp/release frames, positions and hand state at the control dt."""
         t_max = self.bank.max_length
-        g, r, gp, pp, closed = [], [], [], [], []
+        g, r, gp, pp, closed, yaw = [], [], [], [], [], []
         for c, ref in enumerate(refs):
             n = int(self.bank.lengths[c])
             q = np.asarray(self.bank.qpos[c, :n], float)
@@ -129,6 +135,7 @@ class GraspEnv(Env):
                 site_path=grasp_site_path(q, self.assets),
             )
             g.append(p.grasp_frame)
+            yaw.append(grasp_yaw(q[p.grasp_frame], self.assets))
             r.append(p.release_frame)
             gp.append(p.grasp_pos)
             pp.append(p.place_pos)
@@ -139,6 +146,7 @@ class GraspEnv(Env):
         self.grasp_pos = jnp.asarray(np.stack(gp), f32)
         self.place_pos = jnp.asarray(np.stack(pp), f32)
         self.closed = jnp.asarray(np.stack(closed), f32)
+        self.grasp_yaw = jnp.asarray(yaw, f32)  # object yaw that faces the fingers [rad]
 
     # --- Brax Env interface ----------------------------------------------------------------
     @property
@@ -158,19 +166,22 @@ class GraspEnv(Env):
         return tuple(self._scales)
 
     def reset(self, rng: jax.Array) -> State:
-        cfg = self.config
-        rng, k_clip, k_start, k_obj = jax.random.split(rng, 4)
-        clip = jax.random.randint(k_clip, (), 0, self.bank.num_clips)
-        last = jnp.maximum(self.grasp_frame[clip] - int(cfg.reference.min_lead_frames), 0)
-        start = jnp.where(
-            cfg.reference.random_start, jax.random.randint(k_start, (), 0, last + 1), 0
-        )
+        rng, k_clip = jax.random.split(rng)
+        return self.reset_at(rng, jax.random.randint(k_clip, (), 0, self.bank.num_clips))
+
+    def reset_at(self, rng: jax.Array, clip: jax.Array) -> State:
+        """An episode on clip ``clip`` (start frame and object from ``rng``)."""
+        rng, k_start, k_obj = jax.random.split(rng, 3)
+        clip = jnp.asarray(clip, jnp.int32)
+        start = self._start_frame(k_start, clip)
         obj = self._sample_object(k_obj, clip)
         q_ref = self.bank.qpos[clip, start]
         data = mjx.make_data(self._mx)
         qpos = data.qpos.at[self._qadr].set(q_ref).at[self._fadr].set(self.assets.ctrl_open)
         qpos = qpos.at[self._obj_qadr : self._obj_qadr + 3].set(obj["obj_pos"])
-        qpos = qpos.at[self._obj_qadr + 3 : self._obj_qadr + 7].set(jnp.array([1.0, 0, 0, 0]))
+        half = 0.5 * obj["obj_yaw"]
+        quat = jnp.stack([jnp.cos(half), 0.0 * half, 0.0 * half, jnp.sin(half)])
+        qpos = qpos.at[self._obj_qadr + 3 : self._obj_qadr + 7].set(quat)
         qvel = data.qvel.at[self._dadr].set(self.bank.qvel[clip, start])
         ctrl = data.ctrl.at[self._act].set(q_ref).at[self._grip].set(self.assets.ctrl_open)
         model = self._episode_model(obj)
@@ -182,7 +193,7 @@ class GraspEnv(Env):
             "last_action": jnp.zeros(self._na),
             "was_grasped": jnp.zeros((), bool),
             "step_count": jnp.zeros((), jnp.int32),
-            **{k: v for k, v in obj.items() if k != "obj_pos"},
+            **{k: v for k, v in obj.items() if k not in ("obj_pos", "obj_yaw")},
         }
         obs = self._observation(data, info, clip, start)
         zero = jnp.zeros(())
@@ -242,7 +253,8 @@ class GraspEnv(Env):
             frame=k + 1, last_action=action, was_grasped=was, step_count=info["step_count"] + 1
         )
         obs = self._observation(data, info, clip, k)
-        metrics = {f"reward/{n}": v for n, v in weighted.items()}
+        metrics = dict(state.metrics)  # keep keys wrappers added (EvalWrapper's "reward")
+        metrics.update({f"reward/{n}": v for n, v in weighted.items()})
         metrics.update(
             ee_error_m=ee_dist,
             grasped=gs["grasped"].astype(jnp.float32),
@@ -260,6 +272,19 @@ class GraspEnv(Env):
         )
 
     # --- pieces ---------------------------------------------------------------------------
+    def _start_frame(self, rng: jax.Array, clip: jax.Array) -> jax.Array:
+        """Training: uniform in [g - max_lead, g - min_lead] (max_lead 0: from frame 0);
+        evaluation (``random_start`` false): g - eval_lead; g = the clip's grasp frame,
+        clamped to the clip."""
+        r = self.config.reference
+        g = self.grasp_frame[clip]
+        if not r.random_start:
+            return jnp.maximum(g - int(r.get("eval_lead_frames", 0)), 0)
+        hi = jnp.maximum(g - int(r.min_lead_frames), 0)
+        max_lead = int(r.get("max_lead_frames", 0))
+        lo = jnp.maximum(g - max_lead, 0) if max_lead else jnp.zeros((), jnp.int32)
+        return jax.random.randint(rng, (), lo, hi + 1)
+
     def _sample_object(self, rng: jax.Array, clip: jax.Array) -> dict[str, jax.Array]:
         """Object size (3,) (MJCF semantics), mass, friction, centre and table height."""
         o = self.config.object
@@ -274,8 +299,12 @@ class GraspEnv(Env):
                 k3, (), minval=o.friction_range[0], maxval=o.friction_range[1]
             )
             off = jax.random.uniform(k4, (2,), minval=-o.offset_xy, maxval=o.offset_xy)
+            k5 = jax.random.fold_in(k4, 1)
+            yaw_noise = float(o.get("yaw_noise_rad", 0.0))
+            d_yaw = jax.random.uniform(k5, (), minval=-yaw_noise, maxval=yaw_noise)
         else:
             size, mass, fric, off = size0, jnp.asarray(o.mass), jnp.asarray(o.friction), 0.0
+            d_yaw = jnp.zeros(())
         half_z = size[2] if self.obj0.shape == "box" else size[1]
         centre = self.grasp_pos[clip].at[:2].add(off)
         table_z = centre[2] - half_z
@@ -286,6 +315,7 @@ class GraspEnv(Env):
             "table_z": table_z,
             "rest_z": centre[2],
             "obj_pos": centre,
+            "obj_yaw": self.grasp_yaw[clip] + d_yaw,
         }
 
     def _episode_model(self, info: dict) -> mjx.Model:

@@ -196,6 +196,23 @@ def grasp_site_path(qpos: np.ndarray, assets: GripperAssets | None = None) -> np
     return out
 
 
+def grasp_yaw(q: np.ndarray, assets: GripperAssets | None = None) -> float:
+    """Yaw [rad] about the base z axis that turns an object's y axis (its held width)
+    parallel to the fingers' closing axis (the grasp site's y axis, projected on the
+    horizontal plane) at arm angles ``q`` (7,) [rad]; 0 when that axis is vertical."""
+    assets = assets or gripper_assets()
+    model = mujoco.MjModel.from_xml_path(str(assets.robot))
+    data = mujoco.MjData(model)
+    spec = get_robot(assets.name)
+    adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
+    data.qpos[adr] = np.asarray(q, float)
+    mujoco.mj_kinematics(model, data)
+    y_axis = data.site_xmat[model.site(assets.grasp_site).id].reshape(3, 3)[:, 1]
+    if np.hypot(y_axis[0], y_axis[1]) < 1e-6:
+        return 0.0
+    return float(np.arctan2(-y_axis[0], y_axis[1]))
+
+
 def grasp_frames(
     ref: ReferenceMotion, *, min_reach_x: float = 0.3, site_path: np.ndarray | None = None
 ) -> Placement:

@@ -6,6 +6,7 @@ video), on the GPU when there is one, into runs/<config>-<date>. Examples:
     python -m moim.train --reference ref.npz --set ppo.num_timesteps=2000000
     python -m moim.train --config study --out runs/study
     python -m moim.train --out runs/study --resume
+    python -m moim.train --config grasp     # imitate-and-grasp on the bundled box lift
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ help = "train a tracking policy (Brax PPO over MJX) on reference motions"
 
 STUDY_SAMPLE = SAMPLES_DIR / "seed" / "sample_video_reference_qpos6.npz"
 SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
+GRASP_REFERENCE = SAMPLES_DIR / "mocap" / "box_lift_reference_improved.npz"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,13 +30,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         nargs="+",
         metavar="REF.npz",
         help="reference motion files (moim.reference_motion .npz, or the study's "
-        "qpos6 .npz); default: the bundled sample",
+        "qpos6 .npz); default: the bundled sample (grasp: the bundled box lift)",
     )
     p.add_argument(
         "--config",
-        choices=("improved", "study"),
+        choices=("improved", "study", "grasp"),
         default="improved",
-        help="env preset (default: improved)",
+        help="preset: improved (default) or study imitation, or grasp (imitate-and-grasp "
+        "with the gripper robot)",
     )
     p.add_argument(
         "--set",
@@ -64,11 +67,14 @@ def load_reference(path: str | Path):
     return load_any_reference(path)
 
 
-def default_references() -> tuple[list, list[str]]:
+def default_references(preset: str = "improved") -> tuple[list, list[str]]:
     """The bundled sample: moim's improved retargeting of the study's training video
     (``data/samples/seed/sample_video_reference_improved.npz``, made by
     ``moim retarget data/samples/seed/sample_video_h36m17_3d.npz``). Returns (references,
-    overrides the sample needs: none, its dt is the improved control period)."""
+    overrides the sample needs: none, its dt is the improved control period). For the grasp
+    preset: the bundled box lift (``data/samples/mocap/box_lift_reference_improved.npz``)."""
+    if preset == "grasp":
+        return [load_reference(GRASP_REFERENCE)], []
     return [load_reference(SAMPLE_REFERENCE)], []
 
 
@@ -91,9 +97,10 @@ def run(args: argparse.Namespace) -> int:
     if args.reference:
         refs, extra = [load_reference(r) for r in args.reference], []
     else:
-        refs, extra = default_references()
+        refs, extra = default_references(args.config)
+        bundled = GRASP_REFERENCE if args.config == "grasp" else SAMPLE_REFERENCE
         print(
-            f"moim train: bundled sample {SAMPLE_REFERENCE.name} ({refs[0].num_frames} frames "
+            f"moim train: bundled sample {bundled.name} ({refs[0].num_frames} frames "
             f"at dt {refs[0].dt:.4g} s)"
         )
     cfg = default_config(args.config, backend)
@@ -106,6 +113,12 @@ def run(args: argparse.Namespace) -> int:
     )
     result = train(cfg, refs, out, resume=args.resume, progress=not args.quiet)
     print(f"moim train: {result.env_steps:,} env steps in {result.wall_time_s:.0f} s -> {out}")
+    for label, g in result.final.get("grasp", {}).items():
+        print(
+            f"  grasp, {label}: success {100 * g['success_rate']:.0f}% of {g['episodes']} "
+            f"held-out placements, drops {100 * g['drop_rate']:.0f}%, ee error while carrying "
+            f"{100 * (g['carry_ee_error_m'] or float('nan')):.2f} cm"
+        )
     for row in result.final.get("references", []):
         pol, rep = row["policy"], row["replay"]
         print(

@@ -1,6 +1,7 @@
 """Training configuration: ``{env: <moim.envs config>, ppo: {...}, train: {...}}``.
 
-``default_config(preset, backend)`` picks the env preset ("improved" or "study") and PPO
+``default_config(preset, backend)`` picks the env preset ("improved", "study" or "grasp",
+:mod:`moim.train.tasks`) and PPO
 sizes for the backend ("cpu": a 2-core laptop-class CPU, ``make train`` in <= 15 min;
 "gpu": one H100-class card). Override any value with dotted keys, e.g.
 ``--set ppo.num_timesteps=2000000 --set env.reward.scales.joint_vel=0``.
@@ -14,9 +15,8 @@ from typing import Any
 from ml_collections import ConfigDict
 
 from moim.config import apply_overrides
-from moim.envs.config import default_config as env_config
-from moim.envs.config import validate as validate_env
 from moim.errors import ConfigError, UnknownNameError
+from moim.train.tasks import env_config, validate_env
 
 BACKENDS = ("cpu", "gpu")
 
@@ -25,10 +25,10 @@ def _ppo(backend: str, preset: str) -> dict[str, Any]:
     common = {
         "learning_rate": 3e-4,
         "entropy_cost": 1e-3,
-        "discounting": 0.97 if preset == "improved" else 0.99,
+        "discounting": 0.99 if preset == "study" else 0.97,
         "gae_lambda": 0.95,
         "clipping_epsilon": 0.2,
-        "reward_scaling": 1.0 if preset == "improved" else 0.01,
+        "reward_scaling": 0.01 if preset == "study" else 1.0,
         "normalize_observations": True,
         "max_grad_norm": 1.0,
         "deterministic_eval": True,
@@ -38,7 +38,7 @@ def _ppo(backend: str, preset: str) -> dict[str, Any]:
             "activation": "swish",
             "init_noise_std": 0.5,  # std of the pre-tanh action noise at the start
             # std of the initial action-mean weights (0 = Brax's lecun_uniform)
-            "mean_init_std": 1e-3 if preset == "improved" else 0.0,
+            "mean_init_std": 0.0 if preset == "study" else 1e-3,
         },
     }
     if backend == "cpu":

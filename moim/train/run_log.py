@@ -16,7 +16,16 @@ from typing import Any
 
 import numpy as np
 
-_PER_STEP = ("ee_error_m", "elbow_error_m", "joint_error_rad", "success")
+# per-step means logged when the env reports them (imitation; grasp adds the last three)
+_PER_STEP = (
+    "ee_error_m",
+    "elbow_error_m",
+    "joint_error_rad",
+    "success",
+    "grasped",
+    "dropped",
+    "place_error_m",
+)
 
 
 class RunLogger:

@@ -7,9 +7,11 @@ A run folder holds ``config.json`` (the full config), ``references.json``, ``met
 
 Training runs in *segments* of ``train.checkpoint_every`` env steps: each segment is one
 ``ppo.train`` call started from the previous segment's checkpoint (parameters and
-observation normaliser; Adam moments restart) with seed ``train.seed + segment``. A run
-killed and resumed with ``--resume`` restarts after its last complete checkpoint and so
-reproduces the uninterrupted run exactly.
+observation normaliser; Adam moments restart) with seed ``train.seed + segment``; the first
+segment starts from Brax's own initialisation with seed ``train.seed``. A run killed and
+resumed with ``--resume`` restarts after its last complete checkpoint and so reproduces the
+uninterrupted run exactly. (Runs of earlier versions also saved the initial parameters as
+checkpoint 0, which cost a second compilation of every program; it is still honoured.)
 """
 
 from __future__ import annotations
@@ -107,8 +109,8 @@ def train(
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import train as ppo
 
-    from moim.envs.imitation import make_env
     from moim.envs.wrappers import wrap_for_training
+    from moim.train.tasks import make_env, task_of
 
     validate(cfg)
     run_dir = Path(run_dir).resolve()  # orbax needs absolute checkpoint paths
@@ -119,7 +121,7 @@ def train(
     plan = segment_plan(cfg)
     bounds = [int(b) for b in np.cumsum(plan)]
     done = _checkpoints(run_dir, bounds)
-    first = max(len(done) - 1, 0)  # segments already complete (checkpoint 0 = initial)
+    first = sum(int(c.name) > 0 for c in done)  # segments already complete
     step = bounds[first - 1] if first else 0
     logger = RunLogger(
         run_dir,
@@ -143,22 +145,6 @@ def train(
         for seg in range(first, len(plan)):
             if max_segments is not None and seg - first >= max_segments:
                 break
-            if not done:  # the initial parameters, saved so every segment restores one
-                _, init, _ = ppo.train(
-                    environment=env,
-                    num_timesteps=0,
-                    seed=int(cfg.train.seed),
-                    network_factory=factory,
-                    num_envs=p.num_envs,
-                    batch_size=p.batch_size,
-                    num_minibatches=p.num_minibatches,
-                    episode_length=int(cfg.env.episode_length),
-                    wrap_env_fn=wrap_for_training,
-                    use_pmap_on_reset=False,
-                    normalize_observations=p.normalize_observations,
-                )
-                ppo_checkpoint.save(run_dir / "checkpoints", 0, init, ckpt_cfg)
-                done = _checkpoints(run_dir, bounds)
             logger.begin_segment(step)
             _, params, _ = ppo.train(
                 environment=env,
@@ -183,11 +169,14 @@ def train(
                 deterministic_eval=p.deterministic_eval,
                 network_factory=factory,
                 seed=int(cfg.train.seed) + seg,
-                restore_params=ppo_checkpoint.load(done[-1]),
+                # segment 0: Brax initialises from the seed (the same parameters every time)
+                restore_params=ppo_checkpoint.load(done[-1]) if done else None,
                 log_training_metrics=True,
                 training_metrics_steps=int(cfg.train.log_every),
                 progress_fn=logger.progress_fn,
-                use_pmap_on_reset=False,
+                # pmap, not jit(vmap): the reset states then have the types of the training
+                # step's outputs, so the step compiles once, not twice
+                use_pmap_on_reset=True,
             )
             step += plan[seg]
             ppo_checkpoint.save(run_dir / "checkpoints", step, params, ckpt_cfg)
@@ -211,7 +200,12 @@ def train(
         steps=step,
     )
     if cfg.train.final_rollout:
-        result.final = final_evaluation(env, run_dir, num_references=len(refs))
+        if task_of(cfg.env) == "grasp":
+            from moim.grasp.evaluate import final_evaluation as grasp_final_evaluation
+
+            result.final = grasp_final_evaluation(cfg.env, refs, run_dir)
+        else:
+            result.final = final_evaluation(env, run_dir, num_references=len(refs))
         write_json(
             run_dir / "final.json", {"env_steps": step, "train_wall_time_s": wall, **result.final}
         )
