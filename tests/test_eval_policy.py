@@ -25,25 +25,10 @@ def _policy_folder(folder: Path) -> Path:
     """An untrained policy (initial network parameters) saved the way training saves one."""
     from moim.envs.imitation import make_env
     from moim.train.config import default_config
-    from moim.train.policy_io import _template, save_policy
+    from moim.train.policy_io import save_untrained_policy
 
     cfg = default_config("improved", "cpu")
-    env = make_env(cfg.env, [_short_reference(0.02, 20)])
-    meta = {
-        "observation_size": env.observation_size,
-        "action_size": env.action_size,
-        "normalize_observations": True,
-        "network": cfg.ppo.network.to_dict(),
-    }
-    _, params = _template(meta)
-    return save_policy(
-        folder,
-        params,
-        config=cfg,
-        observation_size=env.observation_size,
-        action_size=env.action_size,
-        steps=0,
-    )
+    return save_untrained_policy(folder, cfg, make_env(cfg.env, [_short_reference(0.02, 20)]))
 
 
 def _short_reference(dt: float, rows: int) -> ReferenceMotion:

@@ -250,27 +250,13 @@ def test_eval_command_on_a_grasp_policy_writes_grasp_metrics(tmp_path):
     from moim.grasp.env import make_env
     from moim.train.cli import GRASP_REFERENCE
     from moim.train.config import default_config
-    from moim.train.policy_io import _template, save_policy
+    from moim.train.policy_io import save_untrained_policy
 
     cfg = default_config(
         "grasp", "cpu", ["env.episode_length=60", "env.reference.eval_lead_frames=20"]
     )
     env = make_env(cfg.env, [GRASP_REFERENCE])
-    meta = {
-        "observation_size": env.observation_size,
-        "action_size": env.action_size,
-        "normalize_observations": True,
-        "network": cfg.ppo.network.to_dict(),
-    }
-    _, params = _template(meta)
-    folder = save_policy(
-        tmp_path / "grasp_policy",
-        params,
-        config=cfg,
-        observation_size=env.observation_size,
-        action_size=env.action_size,
-        steps=0,
-    )
+    folder = save_untrained_policy(tmp_path / "grasp_policy", cfg, env)
     assert cli.run_task(folder) == "grasp"
     out = tmp_path / "eval"
     assert cli.main(["--run", str(folder), "--episodes", "3", "--no-video", "--out", str(out)]) == 0

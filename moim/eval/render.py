@@ -107,6 +107,18 @@ class _SourceVideo:
         self.cap.release()
 
 
+def open_video_writer(path: Path, fps: float, first_frame: np.ndarray):
+    """An OpenCV mp4v writer sized for ``first_frame`` (H, W, 3); raises
+    :class:`RenderUnavailable` when OpenCV cannot write it."""
+    import cv2
+
+    h, w = first_frame.shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise RenderUnavailable(f"OpenCV cannot write mp4v video to {path}")
+    return writer
+
+
 def render_rollout(
     rollout: Rollout,
     path: str | Path,
@@ -168,14 +180,7 @@ def render_rollout(
                 _label(frame, f"t = {t * rollout.dt:6.2f} s   robot: colour, reference: ghost")
                 if writer is None:
                     out_w = frame.shape[1]
-                    writer = cv2.VideoWriter(
-                        str(tmp),
-                        cv2.VideoWriter.fourcc(*"mp4v"),
-                        fps,
-                        (frame.shape[1], frame.shape[0]),
-                    )
-                    if not writer.isOpened():
-                        raise RenderUnavailable(f"OpenCV cannot write mp4v video to {tmp}")
+                    writer = open_video_writer(tmp, fps, frame)
                 writer.write(frame)
         finally:
             if writer is not None:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from moim.eval.render import RenderUnavailable, VideoConfig, _label, _renderer, frame_plan
+from moim.eval.render import VideoConfig, _label, _renderer, frame_plan, open_video_writer
 from moim.grasp.scene import ObjectParams, build_scene
 from moim.io import atomic_write
 
@@ -76,14 +76,7 @@ def render_episode(
                 frame = cv2.cvtColor(renderer.render(), cv2.COLOR_RGB2BGR)
                 _label(frame, f"t = {t * dt:5.2f} s   {caption}")
                 if writer is None:
-                    writer = cv2.VideoWriter(
-                        str(tmp),
-                        cv2.VideoWriter.fourcc(*"mp4v"),
-                        fps,
-                        (frame.shape[1], frame.shape[0]),
-                    )
-                    if not writer.isOpened():
-                        raise RenderUnavailable(f"OpenCV cannot write mp4v video to {tmp}")
+                    writer = open_video_writer(tmp, fps, frame)
                 writer.write(frame)
         finally:
             if writer is not None:

@@ -97,6 +97,26 @@ def save_policy(
     return folder
 
 
+def save_untrained_policy(folder: str | Path, config: ConfigDict, env: Any) -> Path:
+    """A policy folder with the network's initial parameters for ``env`` and ``config``
+    (what training would start from): for checking evaluation and tooling without training."""
+    meta = {
+        "observation_size": env.observation_size,
+        "action_size": env.action_size,
+        "normalize_observations": bool(config.ppo.normalize_observations),
+        "network": config.ppo.network.to_dict(),
+    }
+    _, params = _template(meta)
+    return save_policy(
+        folder,
+        params,
+        config=config,
+        observation_size=env.observation_size,
+        action_size=env.action_size,
+        steps=0,
+    )
+
+
 def _template(meta: dict[str, Any]):
     import jax
     import jax.numpy as jnp
