@@ -4,8 +4,10 @@
 #   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | general | grasp | study)
 #
 # Run from the repository root on the GPU machine, with .whl/ (../shared/tools/device_wheels.sh
-# + tqdm) and the generalisation references in gpu_refs/ carried (benchmarks/generalisation.py
-# --prepare writes them). Results go to $OUT (default /tmp/moim_gpu): logs, bench JSON and
+# + tqdm) and, for `general` and `study`, the protocol's training references in gpu_refs/
+# (`python benchmarks/generalisation.py prepare`, then copy sample.npz, deepmimic_dance_a.npz and
+# deepmimic_dance_b.npz from out/generalisation/refs/; untracked files travel, ignored ones do
+# not). Results go to $OUT (default /tmp/moim_gpu): logs, bench JSON and
 # run folders without their checkpoints, packed as one results-PART.tar.gz.
 #   speed:   raw MJX physics ceiling (arm without contacts) and the gripper scene; env
 #            steps/s vs batch and substeps (study: 20 x 1/240 s; improved: 5 x 4 ms);
