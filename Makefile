@@ -60,7 +60,7 @@ eval: setup
 	$(BIN)/python -m moim.eval $(ARGS)
 
 # The README's test command. Slow tests (tiny PPO runs) are included: the whole suite
-# takes ~10 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
+# takes ~11 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
 test: setup
 	$(BIN)/python -m pytest
 
