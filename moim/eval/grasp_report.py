@@ -45,8 +45,7 @@ def run_references(run_path: Path, given: list[Path] | None) -> list[Path]:
 def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
     from moim import __version__
     from moim.eval.render import RenderUnavailable, VideoConfig
-    from moim.grasp.env import make_env
-    from moim.grasp.evaluate import EVAL_SEED, eval_config, evaluate
+    from moim.grasp.evaluate import EVAL_SEED, evaluate, make_eval_env
     from moim.grasp.render import object_params, render_episode
     from moim.io import write_json
     from moim.paths import RUNS_DIR
@@ -58,13 +57,13 @@ def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
     policy_fn, config = load_policy(run_path)
     ref_paths = run_references(run_path, args.reference)
     refs = [load_any_reference(p) for p in ref_paths]
-    env = make_env(eval_config(config.env), refs)
+    env = make_eval_env(config.env, refs)
     out = args.out or RUNS_DIR / "eval" / run_path.name
     results: dict[str, Any] = {}
     per_episode: dict[str, Any] = {}
     rollout = None
     for label, pol in (("policy", policy_fn), ("replay", None)):
-        summary, m, r = evaluate(config.env, refs, pol, args.episodes, EVAL_SEED, env=env)
+        summary, m, r = evaluate(env, pol, args.episodes, EVAL_SEED)
         results[label] = summary
         if label == "policy":
             per_episode = {k: np.asarray(v, float).tolist() for k, v in m.items()}

@@ -59,7 +59,6 @@ def rollouts(env, policy_fn: Callable, num_episodes: int, seed: int = EVAL_SEED)
     clips = jnp.arange(num_episodes, dtype=jnp.int32) % n_clips
     keys = jax.random.split(jax.random.PRNGKey(seed), num_episodes)
     steps = int(env.config.episode_length)
-    qadr = env._obj_qadr
 
     def episode(key, clip):
         state = env.reset_at(key, clip)
@@ -98,7 +97,6 @@ def rollouts(env, policy_fn: Callable, num_episodes: int, seed: int = EVAL_SEED)
     rows, info = jax.jit(jax.vmap(episode))(keys, clips)
     out = {k: np.asarray(v) for k, v in rows.items()}
     out.update({k: np.asarray(v) for k, v in info.items()})
-    out["object_qpos_adr"] = qadr
     return out
 
 
@@ -154,18 +152,18 @@ def summarise(m: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def evaluate(
-    env_cfg: ConfigDict,
-    references: Sequence[Any],
-    policy_fn: Callable | None,
-    num_episodes: int = 100,
-    seed: int = EVAL_SEED,
-    env=None,
-) -> tuple[dict[str, Any], dict, dict]:
-    """(summary, per-episode metrics, rollout arrays) of ``policy_fn`` (None: replay)."""
+def make_eval_env(env_cfg: ConfigDict, references: Sequence[Any]):
+    """The grasp env of ``env_cfg`` in evaluation mode (:func:`eval_config`)."""
     from moim.grasp.env import make_env
 
-    env = env or make_env(eval_config(env_cfg), references)
+    return make_env(eval_config(env_cfg), references)
+
+
+def evaluate(
+    env, policy_fn: Callable | None, num_episodes: int = 100, seed: int = EVAL_SEED
+) -> tuple[dict[str, Any], dict, dict]:
+    """(summary, per-episode metrics, rollout arrays) of ``policy_fn`` (None: replay) in
+    ``env`` (made by :func:`make_eval_env`)."""
     pol = policy_fn or _zero_policy(env.action_size)
     r = rollouts(env, pol, num_episodes, seed)
     m = episode_metrics(r, np.asarray(env.release_frame))
@@ -175,12 +173,11 @@ def evaluate(
 def final_evaluation(env_cfg: ConfigDict, references: Sequence[Any], run_dir: Path) -> dict:
     """What ``moim.train`` writes into final.json for a grasp run: the saved policy and the
     replay baseline on 100 held-out placements."""
-    from moim.grasp.env import make_env
     from moim.train.policy_io import load_policy
 
     policy_fn, _ = load_policy(run_dir)
-    env = make_env(eval_config(env_cfg), references)
+    env = make_eval_env(env_cfg, references)
     out: dict[str, Any] = {"grasp": {}}
     for label, pol in (("policy", policy_fn), ("replay", None)):
-        out["grasp"][label], _, _ = evaluate(env_cfg, references, pol, env=env)
+        out["grasp"][label], _, _ = evaluate(env, pol)
     return out

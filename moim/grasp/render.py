@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from moim.eval.render import VideoConfig, _label, _renderer, frame_plan, open_video_writer
+from moim.grasp.assets import gripper_assets
 from moim.grasp.scene import ObjectParams, build_scene
 from moim.io import atomic_write
 
@@ -42,8 +43,6 @@ def render_episode(
     import mujoco
 
     cfg = cfg or VideoConfig()
-    from moim.grasp.assets import gripper_assets
-
     model = build_scene(params, table_height=float(table_z))
     a = gripper_assets()
     table = model.geom(a.table_geom).id

@@ -180,14 +180,17 @@ class Placement:
     closed: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # (T,) 0/1
 
 
-def grasp_site_path(qpos: np.ndarray, assets: GripperAssets | None = None) -> np.ndarray:
-    """Forward kinematics of the grasp site (T, 3) [m] for arm angles ``qpos`` (T, 7) [rad]."""
-    assets = assets or gripper_assets()
+def _grasp_site_kinematics(assets: GripperAssets):
+    """(model, data, arm qpos addresses, grasp site id) of the gripper robot in MuJoCo C."""
     model = mujoco.MjModel.from_xml_path(str(assets.robot))
-    data = mujoco.MjData(model)
     spec = get_robot(assets.name)
     adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
-    sid = model.site(assets.grasp_site).id
+    return model, mujoco.MjData(model), adr, model.site(assets.grasp_site).id
+
+
+def grasp_site_path(qpos: np.ndarray, assets: GripperAssets | None = None) -> np.ndarray:
+    """Forward kinematics of the grasp site (T, 3) [m] for arm angles ``qpos`` (T, 7) [rad]."""
+    model, data, adr, sid = _grasp_site_kinematics(assets or gripper_assets())
     out = np.empty((len(qpos), 3))
     for t, q in enumerate(np.asarray(qpos, float)):
         data.qpos[adr] = q
@@ -200,14 +203,10 @@ def grasp_yaw(q: np.ndarray, assets: GripperAssets | None = None) -> float:
     """Yaw [rad] about the base z axis that turns an object's y axis (its held width)
     parallel to the fingers' closing axis (the grasp site's y axis, projected on the
     horizontal plane) at arm angles ``q`` (7,) [rad]; 0 when that axis is vertical."""
-    assets = assets or gripper_assets()
-    model = mujoco.MjModel.from_xml_path(str(assets.robot))
-    data = mujoco.MjData(model)
-    spec = get_robot(assets.name)
-    adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
+    model, data, adr, sid = _grasp_site_kinematics(assets or gripper_assets())
     data.qpos[adr] = np.asarray(q, float)
     mujoco.mj_kinematics(model, data)
-    y_axis = data.site_xmat[model.site(assets.grasp_site).id].reshape(3, 3)[:, 1]
+    y_axis = data.site_xmat[sid].reshape(3, 3)[:, 1]
     if np.hypot(y_axis[0], y_axis[1]) < 1e-6:
         return 0.0
     return float(np.arctan2(-y_axis[0], y_axis[1]))

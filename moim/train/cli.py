@@ -67,15 +67,19 @@ def load_reference(path: str | Path):
     return load_any_reference(path)
 
 
+def bundled_reference(preset: str = "improved") -> Path:
+    """The bundled reference a preset trains on without ``--reference``: moim's improved
+    retargeting of the study's training video
+    (``data/samples/seed/sample_video_reference_improved.npz``, made by ``moim retarget
+    data/samples/seed/sample_video_h36m17_3d.npz``), or for the grasp preset the box lift
+    (``data/samples/mocap/box_lift_reference_improved.npz``)."""
+    return GRASP_REFERENCE if preset == "grasp" else SAMPLE_REFERENCE
+
+
 def default_references(preset: str = "improved") -> tuple[list, list[str]]:
-    """The bundled sample: moim's improved retargeting of the study's training video
-    (``data/samples/seed/sample_video_reference_improved.npz``, made by
-    ``moim retarget data/samples/seed/sample_video_h36m17_3d.npz``). Returns (references,
-    overrides the sample needs: none, its dt is the improved control period). For the grasp
-    preset: the bundled box lift (``data/samples/mocap/box_lift_reference_improved.npz``)."""
-    if preset == "grasp":
-        return [load_reference(GRASP_REFERENCE)], []
-    return [load_reference(SAMPLE_REFERENCE)], []
+    """The preset's :func:`bundled_reference`, loaded. Returns (references, overrides it
+    needs: none, its dt is the control period)."""
+    return [load_reference(bundled_reference(preset))], []
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,9 +102,9 @@ def run(args: argparse.Namespace) -> int:
         refs, extra = [load_reference(r) for r in args.reference], []
     else:
         refs, extra = default_references(args.config)
-        bundled = GRASP_REFERENCE if args.config == "grasp" else SAMPLE_REFERENCE
         print(
-            f"moim train: bundled sample {bundled.name} ({refs[0].num_frames} frames "
+            f"moim train: bundled sample {bundled_reference(args.config).name} "
+            f"({refs[0].num_frames} frames "
             f"at dt {refs[0].dt:.4g} s)"
         )
     cfg = default_config(args.config, backend)
