@@ -5,7 +5,8 @@
     python benchmarks/bench_env.py --batch 64 128 256 --substeps 1 5 20 --steps 20
 
 Prints one line per (batch, substeps): compile time [s], env (control) steps/s and physics
-steps/s (= env steps/s x substeps). The reference is the study's own sample.
+steps/s (= env steps/s x substeps). The reference is the study's own sample (``--preset
+grasp``: the grasp env on the bundled box lift).
 """
 
 from __future__ import annotations
@@ -18,22 +19,26 @@ import time
 
 
 def env_throughput(preset: str, batches: list[int], substeps: list[int], steps: int) -> list:
-    """jit(vmap(env.step)) at each batch x substeps on the study's sample: one dict per
-    setting with compile_s, env_steps_per_s and physics_steps_per_s (printed as it goes)."""
+    """jit(vmap(env.step)) at each batch x substeps, zero actions: one dict per setting with
+    compile_s, env_steps_per_s and physics_steps_per_s (printed as it goes). Imitation
+    presets run on the study's sample; ``grasp`` runs the grasp env (gripper, object, table:
+    contacts) on the bundled box lift, without the flange-error termination."""
     import jax
     import jax.numpy as jnp
 
-    from moim.envs import default_config, make_env
-    from moim.sources.study_reference import load_study_reference
-    from moim.train.cli import STUDY_SAMPLE
+    from moim.train.cli import GRASP_REFERENCE, STUDY_SAMPLE, load_reference
+    from moim.train.tasks import env_config, make_env
 
-    ref = load_study_reference(STUDY_SAMPLE)
+    ref = load_reference(GRASP_REFERENCE if preset == "grasp" else STUDY_SAMPLE)
     rows = []
     for n_sub in substeps:
-        cfg = default_config(
-            preset,
-            {"substeps": n_sub, "reference.resample": True, "termination.enabled": False},
-        )
+        cfg = env_config(preset)
+        cfg.substeps = n_sub
+        if preset == "grasp":
+            cfg.termination.ee_error_m = 0.0
+        else:
+            cfg.reference.resample = True
+            cfg.termination.enabled = False
         env = make_env(cfg, [ref])
         for batch in batches:
             state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
@@ -71,7 +76,7 @@ def main() -> int:
     ap.add_argument("--batch", type=int, nargs="+", default=[32, 128, 512])
     ap.add_argument("--substeps", type=int, nargs="+", default=[5, 20])
     ap.add_argument("--steps", type=int, default=20, help="timed env steps per setting")
-    ap.add_argument("--preset", default="improved", choices=("improved", "study"))
+    ap.add_argument("--preset", default="improved", choices=("improved", "study", "grasp"))
     ap.add_argument(
         "--no-cpu-flag", action="store_true", help="do not set --xla_cpu_use_fusion_emitters=false"
     )

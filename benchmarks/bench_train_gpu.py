@@ -2,6 +2,7 @@
 
     python benchmarks/bench_train_gpu.py                      # improved preset, GPU defaults
     python benchmarks/bench_train_gpu.py --preset study       # the study's 20 x 1/240 s steps
+    python benchmarks/bench_train_gpu.py --preset grasp       # imitate-and-grasp, box lift
     python benchmarks/bench_train_gpu.py --batch 4096 8192 16384 --substeps 5 20 \
         --set ppo.num_timesteps=50000000 --target-ee 0.03
 
@@ -28,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="improved", choices=("improved", "study"))
+    ap.add_argument("--preset", default="improved", choices=("improved", "study", "grasp"))
     ap.add_argument("--batch", type=int, nargs="+", default=[4096, 8192, 16384])
     ap.add_argument(
         "--substeps",
@@ -90,7 +91,7 @@ def main() -> int:
         "compile_cache": args.compile_cache,
     }
 
-    from moim.envs import default_config as env_config
+    from moim.train.tasks import env_config
 
     substeps = args.substeps or [int(env_config(args.preset).substeps)]
     if not args.skip_env:
@@ -102,7 +103,7 @@ def main() -> int:
         from moim.train.config import default_config
         from moim.train.trainer import train
 
-        refs, extra = default_references()
+        refs, extra = default_references(args.preset)
         cfg = default_config(args.preset, "gpu" if backend == "gpu" else "cpu")
         cfg = apply_overrides(
             cfg,
@@ -146,6 +147,11 @@ def main() -> int:
             f"compile ~{t['compile_estimate_s']} s; ee < {args.target_ee} m after "
             f"{t['time_to_target_s']} s ({t['steps_to_target']} steps)"
         )
+        for label, g in result.final.get("grasp", {}).items():
+            print(
+                f"final grasp, {label}: success {g['success_rate']:.2f} of {g['episodes']}, "
+                f"drops {g['drop_rate']:.2f}, ee while carrying {g['carry_ee_error_m']} m"
+            )
         for row in result.final.get("references", []):
             print(
                 f"final {Path(row['reference']).name}: policy ee "

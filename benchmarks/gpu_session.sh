@@ -15,13 +15,14 @@
 #            steady steps/s and wall time to a mean evaluation ee error below 1 cm;
 #   general: the generalisation protocol's training run (sample + dance_a + dance_b), improved
 #            preset with the GPU defaults (20M env steps);
-#   grasp:   the gripper scene's physics at 8192 envs, then `moim train --config grasp` (the
-#            bundled box lift) with the GPU defaults, its final.json = 100 held-out placements;
+#   grasp:   the grasp env's steps/s at 2048 and 8192 envs, then `moim train --config grasp`'s
+#            run (bundled box lift, GPU defaults + extra args) for STEPS env steps (1e8) or
+#            TRAIN_LIMIT_S s (300) of training; its final.json = 100 held-out placements;
 #   study:   the same motions with the study preset (equal budget), then the study preset on
 #            the study's own reference with the study's 2e6-step budget.
 set -uo pipefail
 part=${1:?usage: gpu_session.sh speed|accuracy|general|grasp|study}
-shift  # the rest: extra arguments for the accuracy run (e.g. --set ppo.num_timesteps=...)
+shift  # the rest: extra arguments for the accuracy/grasp run (e.g. --set ppo.num_envs=...)
 OUT=${OUT:-/tmp/moim_gpu}
 mkdir -p "$OUT/$part"
 log="$OUT/$part/log.txt"
@@ -71,10 +72,17 @@ general)
     --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=8
   ;;
 grasp)
-  timeout "${BENCH_LIMIT_S:-70}" python3 benchmarks/bench_grasp.py --scenes grasp --num-envs 8192 --steps 20 \
-    --json "$OUT/$part/physics_grasp_8192.json" 2>&1 | grep -v warp | tee -a "$log"
-  train grasp_box_lift --config grasp --set ppo.num_timesteps=${STEPS:-20000000} \
-    --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=8
+  # env-only throughput of the grasp env (contacts) at two batches, then PPO (GPU defaults,
+  # extra args appended) for STEPS env steps or until TRAIN_LIMIT_S s of training
+  if [ "${BENCH_LIMIT_S:-100}" -gt 0 ]; then  # BENCH_LIMIT_S=0 skips the env sweep
+    timeout "${BENCH_LIMIT_S:-100}" python3 benchmarks/bench_train_gpu.py --preset grasp --skip-train \
+      --batch 2048 8192 --env-steps 20 --out "$OUT/$part/env" 2>&1 | grep -v warp | tee -a "$log"
+  fi
+  timeout "${RUN_LIMIT_S:-480}" python3 benchmarks/bench_train_gpu.py --preset grasp --skip-env \
+    --evals "${EVALS:-50}" --target-ee 0 --out "$OUT/$part/train" \
+    --set ppo.num_timesteps="${STEPS:-100000000}" --set train.time_limit_s="${TRAIN_LIMIT_S:-300}" \
+    "$@" 2>&1 | grep -v warp | tee -a "$log"
+  find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 study)
   train general_study --config study --reference gpu_refs/sample.npz \

@@ -3,6 +3,13 @@
 Brax 0.14.2's PPO calls ``jax.device_put_replicated(x, devices)``, which JAX removed (absent
 in the CPU's 0.10.2 and the H100's 0.11.2). :func:`install` defines it when missing; the
 training entry point calls it before ``ppo.train``.
+
+:func:`install` also gives Brax's ``Evaluator`` a first donated state of the type its
+evaluation program returns: Brax makes that state with ``jit(reset)`` (no mesh axis), the
+program's outputs carry the pmap mesh axis of the parameters, and the initial parameters hold a
+weakly typed float (the normaliser's ``std_eps``) that trained ones do not, so the second
+evaluation missed the cache and the whole evaluation program compiled twice (~50 s of a tiny
+grasp run's 220 s on the CPU).
 """
 
 from __future__ import annotations
@@ -32,12 +39,56 @@ def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
     return jax.pmap(lambda t: t, axis_name=BRAX_PMAP_AXIS, devices=devices)(stacked)
 
 
+def like_pmap_output(x: Any) -> Any:
+    """``x`` with the type of one device's slice of a Brax pmap output (what Brax's
+    ``_unpmap`` hands its evaluator): replicated over the local devices, then slice 0."""
+    import jax
+
+    rep = device_put_replicated(x, jax.local_devices())
+    return jax.tree_util.tree_map(lambda leaf: leaf[0], rep)
+
+
+def strong_types(x: Any) -> Any:
+    """``x`` with weakly typed leaves made strong (same dtype and sharding)."""
+    import jax
+
+    return jax.tree_util.tree_map(
+        lambda leaf: leaf.astype(leaf.dtype) if getattr(leaf, "weak_type", False) else leaf, x
+    )
+
+
+def _patch_evaluator() -> bool:
+    from brax.training import acting
+
+    cls = acting.Evaluator
+    if getattr(cls.__init__, "_moim_patched", False):
+        return False
+    init, run = cls.__init__, cls.run_evaluation
+
+    def patched_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        if hasattr(self, "_eval_state_to_donate"):  # Brax 0.14's donated evaluation state
+            self._eval_state_to_donate = like_pmap_output(self._eval_state_to_donate)
+
+    def patched_run(self, policy_params, *args, **kwargs):
+        # the initial normaliser's std_eps is a weak float, the trained one's is not
+        return run(self, strong_types(policy_params), *args, **kwargs)
+
+    patched_init._moim_patched = True  # type: ignore[attr-defined]
+    cls.__init__ = patched_init  # type: ignore[method-assign]
+    cls.run_evaluation = patched_run  # type: ignore[method-assign]
+    return True
+
+
 def install() -> list[str]:
-    """Add the missing JAX functions Brax needs; returns the names that were added."""
+    """Add the missing JAX functions Brax needs and the evaluator's state type; returns the
+    names of what was added or patched."""
     import jax
 
     added = []
     if not hasattr(jax, "device_put_replicated"):
         jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
         added.append("jax.device_put_replicated")
+    if _patch_evaluator():
+        added.append("brax.training.acting.Evaluator.__init__")
     return added

@@ -273,7 +273,50 @@ def test_compat_device_put_replicated_stacks_copies_on_local_devices():
     added = compat.install()
     assert hasattr(jax, "device_put_replicated")
     assert compat.install() == []  # idempotent
-    assert added in ([], ["jax.device_put_replicated"])
+    assert set(added) <= {"jax.device_put_replicated", "brax.training.acting.Evaluator.__init__"}
+
+
+def test_brax_evaluator_compiles_its_program_once():
+    """Brax's evaluator donates its last state to the next evaluation; with the first state
+    from jit(reset) and later ones typed by the pmapped parameters, the evaluation program
+    compiled twice (~50 s of a tiny grasp run on CPU). A toy env shows the program count."""
+    from brax.envs.base import Env, State
+    from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+    from brax.training import acting
+
+    class Toy(Env):
+        observation_size, action_size, backend = 2, 1, "toy"
+
+        def reset(self, rng):
+            x = jax.random.normal(rng, (2,))
+            zero = jnp.zeros(())
+            return State(x, x, zero, zero, {"x": zero}, {})
+
+        def step(self, state, action):
+            x = state.obs + action[0]
+            metrics = {**state.metrics, "x": x[0]}  # keep the wrappers' keys
+            return state.replace(pipeline_state=x, obs=x, reward=-jnp.sum(x**2), metrics=metrics)
+
+    compat.install()
+    env = EpisodeWrapper(VmapWrapper(Toy()), episode_length=5, action_repeat=1)
+    ev = acting.Evaluator(
+        env,
+        lambda p: lambda obs, key: (obs[..., :1] * p["w"], {}),
+        num_eval_envs=4,
+        episode_length=5,
+        action_repeat=1,
+        key=jax.random.PRNGKey(0),
+    )
+    # parameters as Brax's PPO hands them over: slice 0 of a pmap output (axis name "i")
+    w = jax.pmap(lambda t: t, axis_name=compat.BRAX_PMAP_AXIS)(
+        jnp.full((jax.local_device_count(), 1), 0.5)
+    )
+    # the first evaluation gets a weakly typed float, later ones a strong one (Brax's std_eps)
+    eps = jax.pmap(lambda t: t, axis_name=compat.BRAX_PMAP_AXIS)(jnp.stack([jnp.asarray(0.0)]))
+    ev.run_evaluation({"w": w[0], "eps": eps[0]}, training_metrics={})
+    for _ in range(2):
+        ev.run_evaluation({"w": w[0], "eps": eps[0].astype(jnp.float32)}, training_metrics={})
+    assert ev._generate_eval_unroll._cache_size() == 1
 
 
 def test_replicated_state_has_the_type_of_brax_pmap_outputs():

@@ -202,6 +202,17 @@ def test_grasp_env_jit_reset_step_finite():
     assert state.obs.shape == (env.observation_size,)
     assert np.isfinite(np.asarray(state.obs)).all() and np.isfinite(float(state.reward))
     assert set(env.reward_names) <= {k.removeprefix("reward/") for k in state.metrics}
+    assert float(state.metrics["diverged"]) == 0.0
+    # diverged physics: the step ends the episode with finite reward, observation and metrics
+    bad = state.replace(
+        pipeline_state=state.pipeline_state.replace(
+            qvel=state.pipeline_state.qvel.at[0].set(np.nan)
+        )
+    )
+    out = step(bad, np.zeros(env.action_size, np.float32))
+    assert float(out.done) == 1.0 and float(out.metrics["diverged"]) == 1.0
+    assert float(out.reward) == 0.0 and np.isfinite(np.asarray(out.obs)).all()
+    assert all(np.isfinite(float(v)) for v in out.metrics.values())
     # the object's y edge (its held width) faces the fingers at the grasp frame
     from moim.grasp.scene import grasp_yaw
 

@@ -131,6 +131,34 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     assert run_cfg.env.preset == "improved"
 
 
+@pytest.mark.slow
+def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(tmp_path):
+    from moim import compat
+    from moim.train.trainer import train
+
+    compat.install()
+    with pytest.raises(ConfigError, match="time_limit_s"):
+        default_config("improved", "cpu", ["train.time_limit_s=-1"])
+    # one segment of 2048 steps with evaluations at 0, 1024, 2048; a limit any step exceeds
+    cfg = default_config(
+        "improved",
+        "cpu",
+        [
+            *TINY,
+            "train.checkpoint_every=2048",
+            "train.evals_per_segment=2",
+            "train.time_limit_s=0.001",
+        ],
+    )
+    result = train(cfg, [_reference()], tmp_path / "run", progress=False)
+    assert result.stopped == "time_limit" and result.env_steps == 1024
+    assert (tmp_path / "run" / "checkpoints" / f"{1024:012d}").is_dir()
+    lines = (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["steps"] for x in lines] == [0, 1024]  # Brax's start eval + one
+    policy, _ = load_policy(tmp_path / "run")
+    assert policy is not None
+
+
 _TWO_DEVICES = """
 import json, sys
 from moim.train.runtime import configure

@@ -25,7 +25,8 @@ an 8th action (``policy``).
 
 Termination: clip end; drop (grasped before, the reference hand still closed, object more
 than ``termination.drop_distance_m`` from the grasp site); flange error above
-``termination.ee_error_m``.
+``termination.ee_error_m``; diverged physics (non-finite state, observation or reward: the
+step then returns reward 0 and a zero observation, ``metrics["diverged"]`` = 1).
 """
 
 from __future__ import annotations
@@ -199,7 +200,12 @@ class GraspEnv(Env):
         zero = jnp.zeros(())
         metrics = {f"reward/{n}": zero for n in self._scales}
         metrics.update(
-            ee_error_m=zero, grasped=zero, dropped=zero, object_lift_m=zero, place_error_m=zero
+            ee_error_m=zero,
+            grasped=zero,
+            dropped=zero,
+            object_lift_m=zero,
+            place_error_m=zero,
+            diverged=zero,
         )
         return State(data, obs, zero, zero, metrics, info)
 
@@ -248,24 +254,31 @@ class GraspEnv(Env):
         done = (k >= length - 1) | dropped
         if cfg.termination.ee_error_m > 0:
             done |= ee_dist > cfg.termination.ee_error_m
-        done |= ~jnp.all(jnp.isfinite(data.qpos))
         info.update(
             frame=k + 1, last_action=action, was_grasped=was, step_count=info["step_count"] + 1
         )
         obs = self._observation(data, info, clip, k)
         metrics = dict(state.metrics)  # keep keys wrappers added (EvalWrapper's "reward")
-        metrics.update({f"reward/{n}": v for n, v in weighted.items()})
-        metrics.update(
+        new = {f"reward/{n}": v for n, v in weighted.items()}
+        new.update(
             ee_error_m=ee_dist,
             grasped=gs["grasped"].astype(jnp.float32),
             dropped=dropped.astype(jnp.float32),
             object_lift_m=obj_pos[2] - info["rest_z"],
             place_error_m=jnp.linalg.norm(obj_pos - self.place_pos[clip]),
         )
+        # diverged physics (a contact blow-up gives NaN/inf): end the episode with zero
+        # reward and a zero observation, so no NaN reaches PPO's batch or the normaliser
+        # (the auto-reset then replaces the state); counted in metrics["diverged"]
+        ok = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        ok &= jnp.all(jnp.isfinite(obs)) & jnp.isfinite(reward)
+        done |= ~ok
+        metrics.update({n: jnp.where(ok, v, 0.0) for n, v in new.items()})
+        metrics["diverged"] = (~ok).astype(jnp.float32)
         return state.replace(
             pipeline_state=data,
-            obs=obs,
-            reward=reward,
+            obs=jnp.where(ok, obs, 0.0),
+            reward=jnp.where(ok, reward, 0.0),
             done=done.astype(jnp.float32),
             metrics=metrics,
             info=info,

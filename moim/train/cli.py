@@ -117,6 +117,11 @@ def run(args: argparse.Namespace) -> int:
     )
     result = train(cfg, refs, out, resume=args.resume, progress=not args.quiet)
     print(f"moim train: {result.env_steps:,} env steps in {result.wall_time_s:.0f} s -> {out}")
+    if result.stopped == "time_limit":
+        print(
+            f"moim train: stopped by train.time_limit_s={cfg.train.time_limit_s:g} s at the "
+            f"evaluation after it (of {cfg.ppo.num_timesteps:,} planned steps)"
+        )
     for label, g in result.final.get("grasp", {}).items():
         print(
             f"  grasp, {label}: success {100 * g['success_rate']:.0f}% of {g['episodes']} "

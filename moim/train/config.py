@@ -51,6 +51,18 @@ def _ppo(backend: str, preset: str) -> dict[str, Any]:
             num_updates_per_batch=4,
             num_eval_envs=32,
         )
+    elif preset == "grasp":
+        # 4x the updates per env step of the imitation sizes (81,920 steps per update): on
+        # the GPU the grasp rate rose faster per step (BENCHMARKS.md, Grasping)
+        common.update(
+            num_timesteps=100_000_000,
+            num_envs=4096,
+            unroll_length=10,
+            batch_size=512,
+            num_minibatches=16,
+            num_updates_per_batch=4,
+            num_eval_envs=512,
+        )
     else:
         common.update(
             num_timesteps=20_000_000,
@@ -81,6 +93,9 @@ def default_config(
                 "log_every": 50_000 if backend == "cpu" else 2_000_000,  # env steps (progress)
                 "evals_per_segment": 1,  # evaluations (metrics.jsonl lines) per segment
                 "final_rollout": True,  # full-clip deterministic rollout per reference at the end
+                # wall-clock budget [s] of the training (0 = none): past it the run stops at
+                # the next evaluation and keeps that evaluation's parameters as its policy
+                "time_limit_s": 0.0,
             },
         }
     )
@@ -114,6 +129,8 @@ def validate(cfg: ConfigDict) -> None:
         raise ConfigError("train.evals_per_segment must be >= 1")
     if cfg.train.checkpoint_every < 1:
         raise ConfigError("train.checkpoint_every must be >= 1 env step")
+    if float(cfg.train.get("time_limit_s", 0.0)) < 0:
+        raise ConfigError("train.time_limit_s must be >= 0 s (0: no limit)")
 
 
 def steps_per_update(cfg: ConfigDict) -> int:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-# per-step means logged when the env reports them (imitation; grasp adds the last three)
+# per-step means logged when the env reports them (imitation; grasp adds the last four)
 _PER_STEP = (
     "ee_error_m",
     "elbow_error_m",
@@ -25,6 +25,7 @@ _PER_STEP = (
     "grasped",
     "dropped",
     "place_error_m",
+    "diverged",
 )
 
 

@@ -12,6 +12,11 @@ segment starts from Brax's own initialisation with seed ``train.seed``. A run ki
 resumed with ``--resume`` restarts after its last complete checkpoint and so reproduces the
 uninterrupted run exactly. (Runs of earlier versions also saved the initial parameters as
 checkpoint 0, which cost a second compilation of every program; it is still honoured.)
+
+``train.time_limit_s`` (> 0) bounds the training's wall time: at the first evaluation past
+it the run stops, saves that evaluation's parameters as a checkpoint at its step and as the
+policy, and ``final.json`` says ``"stopped": "time_limit"``. Such a checkpoint lies inside a
+segment, so ``--resume`` (which continues from segment ends) does not start from it.
 """
 
 from __future__ import annotations
@@ -43,6 +48,11 @@ class TrainResult:
     env_steps: int
     wall_time_s: float
     final: dict[str, Any] = field(default_factory=dict)
+    stopped: str | None = None  # "time_limit" when train.time_limit_s ended the run
+
+
+class _TimeLimitReached(Exception):
+    """Raised from Brax's progress callback at the first evaluation past the time limit."""
 
 
 def completed_checkpoints(run_dir: Path) -> list[Path]:
@@ -140,12 +150,28 @@ def train(
     )
     k = int(cfg.train.evals_per_segment)
     evals = 1 if k <= 1 else k + 1  # k > 1: Brax adds an evaluation at the segment start
+    time_limit = float(cfg.train.get("time_limit_s", 0.0))
+    latest: dict[str, Any] = {}  # the parameters of the last evaluation point of the segment
+
+    def keep_params(seg_step, _make_policy, params):
+        latest.update(step=int(seg_step), params=params)
+
+    def report(seg_step, metrics):
+        logger.progress_fn(seg_step, metrics)
+        # evaluation metrics come right after keep_params saw that step's parameters
+        at_eval = any(str(key).startswith("eval/") for key in metrics)
+        past = time_limit > 0 and time.time() - t0 > time_limit
+        if at_eval and past and int(seg_step) > 0 and latest.get("step") == int(seg_step):
+            raise _TimeLimitReached
+
+    stopped = None
     t0 = time.time()
     try:
         for seg in range(first, len(plan)):
             if max_segments is not None and seg - first >= max_segments:
                 break
             logger.begin_segment(step)
+            latest.clear()
             _, params, _ = ppo.train(
                 environment=env,
                 num_timesteps=plan[seg],
@@ -173,7 +199,8 @@ def train(
                 restore_params=ppo_checkpoint.load(done[-1]) if done else None,
                 log_training_metrics=True,
                 training_metrics_steps=int(cfg.train.log_every),
-                progress_fn=logger.progress_fn,
+                progress_fn=report,
+                policy_params_fn=keep_params,
                 # pmap, not jit(vmap): the reset states then have the types of the training
                 # step's outputs, so the step compiles once, not twice
                 use_pmap_on_reset=True,
@@ -183,11 +210,17 @@ def train(
             done = _checkpoints(run_dir, bounds)
             logger.end_segment(step)
             del params
+    except _TimeLimitReached:
+        stopped = "time_limit"
+        step += latest["step"]
+        ppo_checkpoint.save(run_dir / "checkpoints", step, latest["params"], ckpt_cfg)
+        done = [run_dir / "checkpoints" / f"{step:012d}"]
+        logger.end_segment(step)
     finally:
         logger.close()
     wall = time.time() - t0
-    result = TrainResult(run_dir, step, wall)
-    if step < bounds[-1]:
+    result = TrainResult(run_dir, step, wall, stopped=stopped)
+    if step < bounds[-1] and stopped is None:
         return result  # stopped early (max_segments)
     # the policy comes from the last checkpoint, so resumed and uninterrupted runs agree
     final_params = ppo_checkpoint.load(done[-1])
@@ -206,8 +239,10 @@ def train(
             result.final = grasp_final_evaluation(cfg.env, refs, run_dir)
         else:
             result.final = final_evaluation(env, run_dir, num_references=len(refs))
+        stop = {"stopped": stopped} if stopped else {}
         write_json(
-            run_dir / "final.json", {"env_steps": step, "train_wall_time_s": wall, **result.final}
+            run_dir / "final.json",
+            {"env_steps": step, "train_wall_time_s": wall, **stop, **result.final},
         )
     return result
 
