@@ -9,7 +9,7 @@ evaluation program returns: Brax makes that state with ``jit(reset)`` (no mesh a
 program's outputs carry the pmap mesh axis of the parameters, and the initial parameters hold a
 weakly typed float (the normaliser's ``std_eps``) that trained ones do not, so the second
 evaluation missed the cache and the whole evaluation program compiled twice (~50 s of a tiny
-grasp run's 220 s on the CPU).
+grasp run's 220 s on the CPU). The state part applies on one device only.
 """
 
 from __future__ import annotations
@@ -66,8 +66,13 @@ def _patch_evaluator() -> bool:
     init, run = cls.__init__, cls.run_evaluation
 
     def patched_init(self, *args, **kwargs):
+        import jax
+
         init(self, *args, **kwargs)
-        if hasattr(self, "_eval_state_to_donate"):  # Brax 0.14's donated evaluation state
+        # Brax 0.14's donated evaluation state; on several devices slice 0 of a replicated
+        # state spans devices inconsistently (empty leaves stay on one), so there the
+        # evaluation may still compile twice
+        if hasattr(self, "_eval_state_to_donate") and jax.local_device_count() == 1:
             self._eval_state_to_donate = like_pmap_output(self._eval_state_to_donate)
 
     def patched_run(self, policy_params, *args, **kwargs):

@@ -211,8 +211,8 @@ def train(
             logger.end_segment(step)
             del params
     except _TimeLimitReached:
-        stopped = "time_limit"
         step += latest["step"]
+        stopped = "time_limit" if step < bounds[-1] else None  # None: it was the last evaluation
         ppo_checkpoint.save(run_dir / "checkpoints", step, latest["params"], ckpt_cfg)
         done = [run_dir / "checkpoints" / f"{step:012d}"]
         logger.end_segment(step)
