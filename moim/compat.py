@@ -86,8 +86,8 @@ def _patch_evaluator() -> bool:
 
 
 def install() -> list[str]:
-    """Add the missing JAX functions Brax needs and the evaluator's state type; returns the
-    names of what was added or patched."""
+    """Add the missing JAX functions Brax needs and patch Brax's evaluator (the types above);
+    returns the names of what was added or patched."""
     import jax
 
     added = []
@@ -95,5 +95,5 @@ def install() -> list[str]:
         jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
         added.append("jax.device_put_replicated")
     if _patch_evaluator():
-        added.append("brax.training.acting.Evaluator.__init__")
+        added.append("brax.training.acting.Evaluator")
     return added

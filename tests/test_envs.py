@@ -273,7 +273,7 @@ def test_compat_device_put_replicated_stacks_copies_on_local_devices():
     added = compat.install()
     assert hasattr(jax, "device_put_replicated")
     assert compat.install() == []  # idempotent
-    assert set(added) <= {"jax.device_put_replicated", "brax.training.acting.Evaluator.__init__"}
+    assert set(added) <= {"jax.device_put_replicated", "brax.training.acting.Evaluator"}
 
 
 def test_brax_evaluator_compiles_its_program_once():
