@@ -147,11 +147,11 @@ def main() -> int:
             f"compile ~{t['compile_estimate_s']} s; ee < {args.target_ee} m after "
             f"{t['time_to_target_s']} s ({t['steps_to_target']} steps)"
         )
-        for label, g in result.final.get("grasp", {}).items():
-            print(
-                f"final grasp, {label}: success {g['success_rate']:.2f} of {g['episodes']}, "
-                f"drops {g['drop_rate']:.2f}, ee while carrying {g['carry_ee_error_m']} m"
-            )
+        if "grasp" in result.final:
+            from moim.grasp.evaluate import summary_line
+
+            for label, g in result.final["grasp"].items():
+                print(f"final {summary_line(label, g)}")
         for row in result.final.get("references", []):
             print(
                 f"final {Path(row['reference']).name}: policy ee "

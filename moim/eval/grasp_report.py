@@ -45,7 +45,7 @@ def run_references(run_path: Path, given: list[Path] | None) -> list[Path]:
 def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
     from moim import __version__
     from moim.eval.render import RenderUnavailable, VideoConfig
-    from moim.grasp.evaluate import EVAL_SEED, evaluate, make_eval_env
+    from moim.grasp.evaluate import EVAL_SEED, evaluate, make_eval_env, summary_line
     from moim.grasp.render import object_params, render_episode
     from moim.io import write_json
     from moim.paths import RUNS_DIR
@@ -75,14 +75,7 @@ def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
         "success_met": pol["success_rate"] >= GOALS["success_rate_min"],
         "carry_met": carry is not None and carry <= GOALS["carry_ee_error_max_m"],
     }
-    lines = [
-        f"{label}: grasp-and-carry success {100 * s['success_rate']:.0f}% of {s['episodes']} "
-        f"held-out placements (grasped {100 * s['grasp_rate']:.0f}%, dropped "
-        f"{100 * s['drop_rate']:.0f}%), ee error while carrying "
-        + ("n/a" if s["carry_ee_error_m"] is None else f"{100 * s['carry_ee_error_m']:.2f} cm")
-        + f", overall {100 * (s['ee_error_m'] or float('nan')):.2f} cm"
-        for label, s in results.items()
-    ]
+    lines = [summary_line(label, s) for label, s in results.items()]
     lines.append(
         "goals (success >= 90%, carry error <= 2 cm): "
         + ("met" if goals["success_met"] and goals["carry_met"] else "not met")

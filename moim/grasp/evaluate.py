@@ -152,6 +152,20 @@ def summarise(m: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
+def summary_line(label: str, s: dict[str, Any]) -> str:
+    """One printed line of a :func:`summarise` dict (rates in %, errors in cm)."""
+
+    def cm(x):
+        return "n/a" if x is None else f"{100 * x:.2f} cm"
+
+    return (
+        f"{label}: grasp-and-carry success {100 * s['success_rate']:.0f}% of {s['episodes']} "
+        f"held-out placements (grasped {100 * s['grasp_rate']:.0f}%, dropped "
+        f"{100 * s['drop_rate']:.0f}%), ee error while carrying {cm(s['carry_ee_error_m'])}, "
+        f"overall {cm(s['ee_error_m'])}"
+    )
+
+
 def make_eval_env(env_cfg: ConfigDict, references: Sequence[Any]):
     """The grasp env of ``env_cfg`` in evaluation mode (:func:`eval_config`)."""
     from moim.grasp.env import make_env

@@ -122,12 +122,11 @@ def run(args: argparse.Namespace) -> int:
             f"moim train: stopped by train.time_limit_s={cfg.train.time_limit_s:g} s at the "
             f"evaluation after it (of {cfg.ppo.num_timesteps:,} planned steps)"
         )
-    for label, g in result.final.get("grasp", {}).items():
-        print(
-            f"  grasp, {label}: success {100 * g['success_rate']:.0f}% of {g['episodes']} "
-            f"held-out placements, drops {100 * g['drop_rate']:.0f}%, ee error while carrying "
-            f"{100 * (g['carry_ee_error_m'] or float('nan')):.2f} cm"
-        )
+    if "grasp" in result.final:
+        from moim.grasp.evaluate import summary_line
+
+        for label, g in result.final["grasp"].items():
+            print(f"  {summary_line(label, g)}")
     for row in result.final.get("references", []):
         pol, rep = row["policy"], row["replay"]
         print(
