@@ -82,7 +82,8 @@ grasp)
     --evals "${EVALS:-50}" --target-ee 0 --out "$OUT/$part/train" \
     --set ppo.num_timesteps="${STEPS:-100000000}" --set train.time_limit_s="${TRAIN_LIMIT_S:-300}" \
     "$@" 2>&1 | grep -v warp | tee -a "$log"
-  find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
+  # KEEP_CKPT=1: the checkpoints come back too (to continue the run in a later call)
+  [ "${KEEP_CKPT:-0}" = 1 ] || find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 study)
   train general_study --config study --reference gpu_refs/sample.npz \

@@ -189,7 +189,12 @@ def test_grasp_env_jit_reset_step_finite():
     ref = _ref(t=t)
     ref = ReferenceMotion(**{**ref.__dict__, "qpos": q_up + s * (q_down - q_up), "qvel": None})
     env = GraspEnv(default_config(["episode_length=10"]), [ref])
-    assert env.action_size == 7 and int(env.grasp_frame[0]) in (19, 20)  # gripper: reference
+    # the env plays the prepared reference: grasp frame = the start of its dwell
+    from moim.grasp.prepare import PrepareParams, prepare
+
+    prep = prepare(ref, PrepareParams())
+    assert prep.source_grasp_frame in (19, 20)  # the lowest reach
+    assert env.action_size == 7 and int(env.grasp_frame[0]) == prep.grasp_frame
     assert GraspEnv(default_config(["action.gripper=policy"]), [ref]).action_size == 8
     g = int(env.grasp_frame[0])
     starts = [int(jax.jit(env.reset)(jax.random.PRNGKey(i)).info["frame"]) - 1 for i in range(8)]

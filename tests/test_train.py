@@ -75,6 +75,37 @@ def test_grasp_preset_is_the_grasp_task_with_imitation_ppo():
         default_config("grasping")
 
 
+@pytest.mark.parametrize(
+    "preset, mean_below, std_range",
+    [("grasp", 0.05, (0.099, 0.101)), ("improved", None, None)],
+)
+def test_initial_policy_matches_its_network_settings(preset, mean_below, std_range):
+    """The grasp preset's Gaussian policy starts as the replay (action mean ~0) with the
+    configured noise std; the imitation presets' tanh-Gaussian is Brax's plain MLP."""
+    import jax
+    from brax.training.acme import running_statistics
+
+    from moim.train.policy_io import network_factory
+
+    net = default_config(preset, "gpu").ppo.network
+    obs_size, act = 40, 7
+    nets = network_factory(net)(
+        obs_size, act, preprocess_observations_fn=running_statistics.normalize
+    )
+    params = nets.policy_network.init(jax.random.PRNGKey(0))
+    norm = running_statistics.init_state(jax.ShapeDtypeStruct((obs_size,), np.float32))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (64, obs_size))
+    out = nets.policy_network.apply(norm, params, obs)
+    if net.distribution == "normal":
+        mean, std = out
+        assert float(np.abs(mean).max()) < mean_below and float(np.abs(mean).mean()) < 0.01
+        assert np.all((std > std_range[0]) & (std < std_range[1]))
+    else:
+        assert out.shape == (64, 2 * act)  # loc and raw scale from one MLP
+    with pytest.raises(ConfigError, match="distribution"):
+        default_config(preset, "cpu", ["ppo.network.distribution=beta"])
+
+
 def test_segment_plan_covers_the_budget_in_whole_updates():
     cfg = default_config("improved", "cpu", TINY)
     per = steps_per_update(cfg)

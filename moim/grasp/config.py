@@ -13,6 +13,7 @@ from ml_collections import ConfigDict
 
 from moim.config import apply_overrides
 from moim.errors import ConfigError
+from moim.grasp.prepare import PrepareParams
 from moim.grasp.scene import SHAPES, ObjectParams
 
 REWARD_TERMS = ("joint_pos", "ee_pos", "approach", "grasp", "hold", "place")
@@ -37,6 +38,19 @@ def _default() -> dict[str, Any]:
             "max_lead_frames": 100,
             "eval_lead_frames": 50,
             "min_reach_x": 0.3,  # [m] placement rule without a hand channel
+        },
+        # grasp preparation of each reference (moim.grasp.prepare): slow down and stand still
+        # at the grasp while the gripper closes, gripper pointing down with its jaws across
+        # the hand's motion; the flange keeps the reference path. enabled false: the
+        # retargeted reference as it is (the hand closes on the move, any orientation)
+        "prepare": {
+            "enabled": True,
+            "orientation": "top_down",
+            "dwell_s": 0.4,
+            "ramp_s": 0.3,
+            "lead_s": 0.4,
+            "turn_s": 1.5,
+            "carry_s": 1.0,
         },
         "action": {
             "scale": 0.3,  # [rad] residual on the next reference frame's joint angles
@@ -107,6 +121,7 @@ def validate(cfg: ConfigDict) -> None:
             f"object.shape must be one of {', '.join(SHAPES)}; got {cfg.object.shape!r}"
         )
     nominal_object(cfg)  # raises on bad size / mass / friction
+    prepare_params(cfg)  # raises on a bad orientation or duration
     unknown = sorted(set(cfg.reward.scales) - set(REWARD_TERMS))
     if unknown:
         raise ConfigError(
@@ -118,6 +133,15 @@ def validate(cfg: ConfigDict) -> None:
         lo, hi = cfg.object[key]
         if not 0 < lo <= hi:
             raise ConfigError(f"object.{key} must be [low, high] with 0 < low <= high")
+
+
+def prepare_params(cfg: ConfigDict) -> PrepareParams | None:
+    """The reference preparation of the config, or None (disabled, or a config saved before
+    the ``prepare`` block existed)."""
+    block = cfg.get("prepare")
+    if block is None or not bool(block.get("enabled", True)):
+        return None
+    return PrepareParams.from_config(block)
 
 
 def nominal_object(cfg: ConfigDict) -> ObjectParams:

@@ -1,7 +1,9 @@
 """GraspEnv: the iiwa + gripper tracks a reference and picks up the object placed where the
 demonstrated hand closed (MuJoCo MJX, pure JAX, Brax ``Env``).
 
-Per clip (host side, at construction): grasp/release frames and positions by the rule of
+Per clip (host side, at construction): the grasp preparation of :mod:`moim.grasp.prepare`
+(config ``prepare``: dwell at the grasp, gripper pointing down; its gripper command becomes
+the clip's hand state), then grasp/release frames and positions by the rule of
 :func:`moim.grasp.scene.grasp_frames`, and the reference hand state ``closed`` (T,).
 Per episode (``State.info``): ``rng``, ``clip``, ``frame`` (next frame scored),
 ``last_action``, object ``obj_size`` (3,) MJCF size, ``obj_mass``, ``obj_friction``,
@@ -46,8 +48,9 @@ from moim.envs.reference_bank import build_bank
 from moim.envs.rewards import kernel
 from moim.errors import InputError
 from moim.grasp.assets import COMPATIBLE_ROBOTS, gripper_assets
-from moim.grasp.config import REWARD_TERMS, nominal_object, validate
+from moim.grasp.config import REWARD_TERMS, nominal_object, prepare_params, validate
 from moim.grasp.detection import GraspIds, grasp_state_mjx
+from moim.grasp.prepare import prepare
 from moim.grasp.scene import build_scene, grasp_frames, grasp_site_path, grasp_yaw
 from moim.motion.reference import ReferenceMotion
 from moim.robots import get_robot
@@ -105,7 +108,16 @@ class GraspEnv(Env):
                 f"reference is for robot {ref.robot!r}; the "
                 f"grasp env takes {', '.join(COMPATIBLE_ROBOTS)}",
             )
-        return replace(ref, robot=self.spec.name)
+        ref = replace(ref, robot=self.spec.name)
+        params = prepare_params(self.config)
+        if params is None:
+            return ref
+        return prepare(
+            ref,
+            params,
+            min_reach_x=float(self.config.reference.min_reach_x),
+            assets=self.assets,
+        ).reference
 
     def _placements(self, refs: Sequence[ReferenceMotion]) -> None:
         """Per-clip grasp/release frames, positions and hand state at the control dt."""

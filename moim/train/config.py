@@ -16,6 +16,7 @@ from ml_collections import ConfigDict
 
 from moim.config import apply_overrides
 from moim.errors import ConfigError, UnknownNameError
+from moim.train.policy_io import DISTRIBUTIONS
 from moim.train.tasks import env_config, validate_env
 
 BACKENDS = ("cpu", "gpu")
@@ -36,11 +37,17 @@ def _ppo(backend: str, preset: str) -> dict[str, Any]:
             "policy_hidden_layer_sizes": [256, 256],
             "value_hidden_layer_sizes": [256, 256],
             "activation": "swish",
-            "init_noise_std": 0.5,  # std of the pre-tanh action noise at the start
-            # std of the initial action-mean weights (0 = Brax's lecun_uniform)
-            "mean_init_std": 0.0 if preset == "study" else 1e-3,
+            # Brax's tanh-Gaussian policy: starts with loc ~ +-0.1 and noise std ~0.7
+            "distribution": "tanh_normal",
         },
     }
+    if preset == "grasp":
+        # a grasp needs the start to be the replay of the prepared reference (which carries
+        # ~88 % of placements) and gentle exploration: a tanh-Gaussian's initial noise
+        # (~0.7 x 0.3 rad) shakes a held object loose (BENCHMARKS.md, Grasping), so a
+        # Gaussian with a learned std starting at init_noise_std and the action mean's last
+        # layer initialised with std mean_init_std (actions clipped to [-1, 1] by the env)
+        common["network"].update(distribution="normal", init_noise_std=0.1, mean_init_std=1e-3)
     if backend == "cpu":
         common.update(
             num_timesteps=1_000_000,
@@ -125,6 +132,14 @@ def validate(cfg: ConfigDict) -> None:
             f"{p.num_minibatches}) must be a multiple of ppo.num_envs "
             f"({p.num_envs})"
         )
+    net = p.network
+    dist = net.get("distribution", "tanh_normal")
+    if dist not in DISTRIBUTIONS:
+        raise ConfigError(
+            f"ppo.network.distribution must be one of {', '.join(DISTRIBUTIONS)}; got {dist!r}"
+        )
+    if dist == "normal" and not float(net.get("init_noise_std", 1.0)) > 0:
+        raise ConfigError("ppo.network.init_noise_std must be > 0")
     if cfg.train.evals_per_segment < 1:
         raise ConfigError("train.evals_per_segment must be >= 1")
     if cfg.train.checkpoint_every < 1:

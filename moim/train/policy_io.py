@@ -20,6 +20,9 @@ from moim.io import atomic_write, write_json
 
 POLICY_FORMAT = "moim.policy"
 POLICY_VERSION = 1
+# Brax PPO action distributions: "tanh_normal" (tanh of a Gaussian, bounded) or "normal"
+# (a Gaussian with a learned state-independent std; the envs clip actions to [-1, 1])
+DISTRIBUTIONS = ("tanh_normal", "normal")
 
 
 def network_factory(network: ConfigDict | dict[str, Any]):
@@ -35,19 +38,28 @@ def network_factory(network: ConfigDict | dict[str, Any]):
             f"unknown activation {net['activation']!r}; known: "
             f"{', '.join(sorted(brax_networks.ACTIVATION))}",
         )
-    kwargs: dict[str, Any] = {}
-    if float(net.get("mean_init_std", 0.0)) > 0:
-        # action mean starts near 0: a residual policy starts as the PD replay of the reference
-        kwargs = {
-            "mean_kernel_init_fn": jax.nn.initializers.normal,
-            "mean_kernel_init_kwargs": {"stddev": float(net["mean_init_std"])},
-        }
+    dist = net.get("distribution", "tanh_normal")
+    if dist not in DISTRIBUTIONS:
+        raise InputError(
+            None, f"unknown ppo.network.distribution {dist!r}; known: {', '.join(DISTRIBUTIONS)}"
+        )
+    kwargs: dict[str, Any] = {"distribution_type": dist}
+    if dist == "normal":
+        # a learned per-action std starting at init_noise_std (log-parametrised: stays > 0)
+        kwargs.update(noise_std_type="log", init_noise_std=float(net.get("init_noise_std", 1.0)))
+        if float(net.get("mean_init_std", 0.0)) > 0:
+            # action mean starts near 0: a residual policy starts as the replay of the reference
+            kwargs.update(
+                mean_kernel_init_fn=jax.nn.initializers.normal,
+                mean_kernel_init_kwargs={"stddev": float(net["mean_init_std"])},
+            )
+    # "tanh_normal": Brax's plain MLP with loc and a softplus scale per action; it has no
+    # initial-std or mean-init settings (configs saved with such keys load unchanged)
     return functools.partial(
         ppo_networks.make_ppo_networks,
         policy_hidden_layer_sizes=tuple(net["policy_hidden_layer_sizes"]),
         value_hidden_layer_sizes=tuple(net["value_hidden_layer_sizes"]),
         activation=brax_networks.ACTIVATION[net["activation"]],
-        init_noise_std=float(net["init_noise_std"]),
         **kwargs,
     )
 
