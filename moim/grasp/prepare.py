@@ -129,21 +129,6 @@ def _window_weight(n: int, g: int, n_lead: int, n_turn: int, end: int) -> np.nda
     return 0.5 - 0.5 * np.cos(np.pi * w)
 
 
-def _flange_path(q: np.ndarray, assets: GripperAssets) -> np.ndarray:
-    """Flange (``ee`` site) positions (T, 3) [m] for arm angles ``q`` (T, 7)."""
-    model = mujoco.MjModel.from_xml_path(str(assets.robot))
-    data = mujoco.MjData(model)
-    spec = get_robot(assets.name)
-    adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
-    sid = model.site(spec.sites["ee"]).id
-    out = np.empty((len(q), 3))
-    for t, qa in enumerate(q):
-        data.qpos[adr] = qa
-        mujoco.mj_kinematics(model, data)
-        out[t] = data.site_xpos[sid]
-    return out
-
-
 def _resolve_orientation(
     q: np.ndarray, w: np.ndarray, dwell_start: int, assets: GripperAssets, motion_xy: np.ndarray
 ) -> np.ndarray:
@@ -217,7 +202,7 @@ def prepare(
     if p.release_frame == t - 1:
         closed[dwell_start:] = 1.0
     if params.orientation == "top_down":
-        flange = _flange_path(q0, a)
+        flange = grasp_site_path(q0, a, site=get_robot(a.name).sites["ee"])
         k0, k1 = max(g - 5, 0), min(g + 5, t - 1)  # the flange's horizontal motion at the grasp
         motion = flange[k1, :2] - flange[k0, :2]
         end = dwell_start + n_dwell + round(params.carry_s / ref.dt)

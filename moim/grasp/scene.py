@@ -180,17 +180,21 @@ class Placement:
     closed: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # (T,) 0/1
 
 
-def _grasp_site_kinematics(assets: GripperAssets):
-    """(model, data, arm qpos addresses, grasp site id) of the gripper robot in MuJoCo C."""
+def _grasp_site_kinematics(assets: GripperAssets, site: str | None = None):
+    """(model, data, arm qpos addresses, site id) of the gripper robot in MuJoCo C; ``site``
+    defaults to the grasp site."""
     model = mujoco.MjModel.from_xml_path(str(assets.robot))
     spec = get_robot(assets.name)
     adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
-    return model, mujoco.MjData(model), adr, model.site(assets.grasp_site).id
+    return model, mujoco.MjData(model), adr, model.site(site or assets.grasp_site).id
 
 
-def grasp_site_path(qpos: np.ndarray, assets: GripperAssets | None = None) -> np.ndarray:
-    """Forward kinematics of the grasp site (T, 3) [m] for arm angles ``qpos`` (T, 7) [rad]."""
-    model, data, adr, sid = _grasp_site_kinematics(assets or gripper_assets())
+def grasp_site_path(
+    qpos: np.ndarray, assets: GripperAssets | None = None, site: str | None = None
+) -> np.ndarray:
+    """Forward kinematics of the grasp site (or another ``site`` of the gripper robot)
+    (T, 3) [m] for arm angles ``qpos`` (T, 7) [rad]."""
+    model, data, adr, sid = _grasp_site_kinematics(assets or gripper_assets(), site)
     out = np.empty((len(qpos), 3))
     for t, q in enumerate(np.asarray(qpos, float)):
         data.qpos[adr] = q
