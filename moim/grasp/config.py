@@ -82,8 +82,9 @@ def _default() -> dict[str, Any]:
                 "hold": 2.0,
                 "place": 1.0,
             },
-            # exp(-(error / sigma)^2) kernels
-            "sigmas": {"joint_pos": 0.3, "ee_pos": 0.05, "approach": 0.05, "place": 0.05},
+            # exp(-(error / sigma)^2) kernels; ee_pos 2 cm: with 5 cm the policy drifted to
+            # 2.15 cm while carrying after 512k CPU steps, with 2 cm 1.39 (BENCHMARKS.md)
+            "sigmas": {"joint_pos": 0.3, "ee_pos": 0.02, "approach": 0.05, "place": 0.05},
         },
         "termination": {
             "drop_distance_m": 0.08,  # grasped before, now this far from the grasp site
