@@ -39,7 +39,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from moim.errors import ConfigError
 from moim.grasp.assets import GripperAssets, gripper_assets
-from moim.grasp.scene import grasp_frames, grasp_site_path
+from moim.grasp.scene import _grasp_site_kinematics, grasp_frames, grasp_site_path
 from moim.motion.reference import ReferenceMotion, finite_difference
 from moim.robots import get_robot
 
@@ -134,12 +134,8 @@ def _resolve_orientation(
 ) -> np.ndarray:
     """Re-solve arm angles (T, 7) so the flange keeps its position and turns towards the
     top-down orientation by weight ``w`` (T,)."""
-    model = mujoco.MjModel.from_xml_path(str(assets.robot))
-    data = mujoco.MjData(model)
-    spec = get_robot(assets.name)
-    ee = spec.sites["ee"]
-    adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
-    sid = model.site(ee).id
+    ee = get_robot(assets.name).sites["ee"]
+    model, data, adr, sid = _grasp_site_kinematics(assets, ee)
 
     def pose(qa):
         data.qpos[:] = 0
@@ -216,7 +212,7 @@ def prepare(
         qvel=finite_difference(q, ref.dt),
         site_pos=np.zeros((n, len(ref.site_names), 3)),
         human_points=_warp_rows(ref.human_points, s),
-        source_time=None if ref.source_time is None else _warp_rows(ref.source_time, s),
+        source_time=_warp_rows(ref.source_time, s),
         hand_closed=closed,
     )
     return Prepared(out, dwell_start, n_dwell, g)
