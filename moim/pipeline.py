@@ -178,8 +178,7 @@ def run(args: argparse.Namespace) -> int:
         argv = [
             "--reference",
             str(ref_path),
-            "--config",
-            args.config,
+            *([] if resume else ["--config", args.config]),  # a resume keeps the run's own
             "--out",
             str(run_dir),
             "--backend",

@@ -126,6 +126,47 @@ def test_load_policy_rejects_non_policy_folders(tmp_path):
         load_policy(tmp_path)
 
 
+def test_resume_changes_only_the_runs_length_and_keeps_its_segment_ends(tmp_path):
+    from moim.train.trainer import train
+
+    cfg = default_config("improved", "cpu", TINY)
+    run = tmp_path / "run"
+    (run / "checkpoints" / f"{1024:012d}").mkdir(parents=True)
+    (run / "checkpoints" / f"{1024:012d}" / "ppo_network_config.json").write_text("{}")
+    (run / "config.json").write_text(cfg.to_json())
+    (run / "references.json").write_text("[]")
+    changed = default_config("improved", "cpu", [*TINY, "ppo.learning_rate=0.001"])
+    with pytest.raises(ConfigError, match="differs in ppo.learning_rate"):
+        train(changed, [_reference()], run, progress=False, resume=True)
+    # 1024 ends a segment of the run; a plan of 1536 + ... steps per segment has no end there
+    odd = default_config(
+        "improved", "cpu", [*TINY, "train.checkpoint_every=1536", "ppo.num_timesteps=4096"]
+    )
+    with pytest.raises(ConfigError, match="differs in train.checkpoint_every"):
+        train(odd, [_reference()], run, progress=False, resume=True)
+    short = default_config("improved", "cpu", [*TINY, "ppo.num_timesteps=1536"])
+    (run / "config.json").write_text(short.to_json())
+    (run / "checkpoints" / f"{1536:012d}").mkdir()
+    (run / "checkpoints" / f"{1536:012d}" / "ppo_network_config.json").write_text("{}")
+    longer = default_config("improved", "cpu", [*TINY, "ppo.num_timesteps=4096"])
+    with pytest.raises(ConfigError, match="checkpoint at 1536 env steps ends a segment"):
+        train(longer, [_reference()], run, progress=False, resume=True)
+    assert json.loads((run / "config.json").read_text())["ppo"]["num_timesteps"] == 1536
+
+
+def test_train_cli_resume_errors_name_the_run_folder(tmp_path, capsys):
+    from moim.cli import main
+
+    assert main(["train", "--resume"]) != 0
+    assert "--resume needs --out" in capsys.readouterr().err
+    assert main(["train", "--resume", "--out", str(tmp_path)]) != 0
+    err = capsys.readouterr().err
+    assert str(tmp_path / "config.json") in err and "nothing to resume" in err
+    (tmp_path / "config.json").write_text("{")
+    assert main(["train", "--resume", "--config", "grasp", "--out", str(tmp_path)]) != 0
+    assert "drop --config" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     import jax
@@ -143,11 +184,17 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     assert part.env_steps == 1024 and not (tmp_path / "part" / "policy.msgpack").exists()
     with pytest.raises(InputError, match="already exists"):
         train(cfg, refs, tmp_path / "part", progress=False)
+    # resumed as a run of 1024 steps (done: only its policy), then lengthened to 2048
+    short = default_config("improved", "cpu", [*TINY, "ppo.num_timesteps=1024"])
+    assert train(short, refs, tmp_path / "part", progress=False, resume=True).env_steps == 1024
+    assert (tmp_path / "part" / "policy.msgpack").exists()
     resumed = train(cfg, refs, tmp_path / "part", progress=False, resume=True)
     assert resumed.env_steps == 2048
     a = (tmp_path / "full" / "policy.msgpack").read_bytes()
     b = (tmp_path / "part" / "policy.msgpack").read_bytes()
     assert a == b  # identical parameters after resume
+    saved = json.loads((tmp_path / "part" / "config.json").read_text())
+    assert saved["ppo"]["num_timesteps"] == 2048
     lines = [json.loads(x) for x in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
     assert [x["steps"] for x in lines] == [1024, 2048]
     assert all("ee_error_m" in x and "joint_pos" in x["reward"] for x in lines)

@@ -5,7 +5,8 @@ video), on the GPU when there is one, into runs/<config>-<date>. Examples:
 
     python -m moim.train --reference ref.npz --set ppo.num_timesteps=2000000
     python -m moim.train --config study --out runs/study
-    python -m moim.train --out runs/study --resume
+    python -m moim.train --out runs/study --resume     # continue it from its last checkpoint
+    python -m moim.train --out runs/study --resume --set ppo.num_timesteps=40000000  # lengthen
     python -m moim.train --config grasp     # imitate-and-grasp on the bundled box lift
 """
 
@@ -35,9 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--config",
         choices=("improved", "study", "grasp"),
-        default="improved",
+        default=None,
         help="preset: improved (default) or study imitation, or grasp (imitate-and-grasp "
-        "with the gripper robot)",
+        "with the gripper robot); a --resume takes the run's own",
     )
     p.add_argument(
         "--set",
@@ -49,7 +50,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", type=Path, help="run folder (default: runs/<config>-<time>)")
     p.add_argument(
-        "--resume", action="store_true", help="continue the run in --out from its last checkpoint"
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint, with its own config (--set "
+        "may change only ppo.num_timesteps, train.time_limit_s, train.final_rollout, "
+        "train.log_every)",
     )
     p.add_argument(
         "--backend",
@@ -82,6 +87,33 @@ def default_references(preset: str = "improved") -> tuple[list, list[str]]:
     return [load_reference(bundled_reference(preset))], []
 
 
+def _resumed_config(args: argparse.Namespace):
+    """The saved config of the run a ``--resume`` continues."""
+    import json
+
+    from ml_collections import ConfigDict
+
+    from moim.errors import ConfigError, InputError
+
+    if args.out is None:
+        raise ConfigError("--resume needs --out, the run folder to continue")
+    if args.config is not None:
+        raise ConfigError("--resume continues the run's own config; drop --config")
+    path = Path(args.out) / "config.json"
+    if not path.is_file():
+        raise InputError(path, "nothing to resume: the run folder has no config.json")
+    try:
+        return ConfigDict(json.loads(path.read_text()))
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"not a moim run config (invalid JSON: {e})") from None
+
+
+def _preset_of(cfg) -> str:
+    from moim.train.tasks import task_of
+
+    return "grasp" if task_of(cfg.env) == "grasp" else cfg.env.get("preset", "improved")
+
+
 def run(args: argparse.Namespace) -> int:
     from moim.train.runtime import configure, enable_compile_cache
 
@@ -98,21 +130,25 @@ def run(args: argparse.Namespace) -> int:
     if backend == "gpu" and jax.default_backend() == "cpu":
         print("moim train: no GPU visible to JAX; using CPU defaults")
         backend = "cpu"
+    saved = _resumed_config(args) if args.resume else None
+    preset = _preset_of(saved) if saved is not None else (args.config or "improved")
     if args.reference:
         refs, extra = [load_reference(r) for r in args.reference], []
     else:
-        refs, extra = default_references(args.config)
+        refs, extra = default_references(preset)
         print(
-            f"moim train: bundled sample {bundled_reference(args.config).name} "
+            f"moim train: bundled sample {bundled_reference(preset).name} "
             f"({refs[0].num_frames} frames "
             f"at dt {refs[0].dt:.4g} s)"
         )
-    cfg = default_config(args.config, backend)
-    cfg = apply_overrides(cfg, [*extra, *args.set])
+    if saved is not None:
+        cfg = apply_overrides(saved, args.set)
+    else:
+        cfg = apply_overrides(default_config(preset, backend), [*extra, *args.set])
     validate(cfg)
-    out = args.out or RUNS_DIR / f"{args.config}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = args.out or RUNS_DIR / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     print(
-        f"moim train: {args.config} config, {backend} ({jax.devices()[0].device_kind}), "
+        f"moim train: {preset} config, {backend} ({jax.devices()[0].device_kind}), "
         f"{cfg.ppo.num_timesteps:,} env steps x {cfg.ppo.num_envs} envs -> {out}"
     )
     result = train(cfg, refs, out, resume=args.resume, progress=not args.quiet)

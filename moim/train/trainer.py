@@ -17,6 +17,11 @@ checkpoint 0, which cost a second compilation of every program; it is still hono
 it the run stops, saves that evaluation's parameters as a checkpoint at its step and as the
 policy, and ``final.json`` says ``"stopped": "time_limit"``. Such a checkpoint lies inside a
 segment, so ``--resume`` (which continues from segment ends) does not start from it.
+
+A resume may lengthen (or shorten) the run with another ``ppo.num_timesteps`` and set another
+``train.time_limit_s`` (a budget of that call), ``train.final_rollout`` or
+``train.log_every`` (:data:`RESUME_KEYS`); any other change is an error. Lengthening a run
+that ended at a segment end continues exactly as an uninterrupted run of the new length.
 """
 
 from __future__ import annotations
@@ -80,6 +85,42 @@ def segment_plan(cfg: ConfigDict) -> list[int]:
     return plan
 
 
+# what a resumed run may change: its length and the wall-clock budget / reporting of this call
+RESUME_KEYS = (
+    "ppo.num_timesteps",
+    "train.time_limit_s",
+    "train.final_rollout",
+    "train.log_every",
+)
+
+
+def _differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            keys += _differing_keys(x, y, f"{prefix}{key}.")
+        elif x != y:
+            keys.append(f"{prefix}{key}")
+    return keys
+
+
+def _check_extension(saved: ConfigDict, cfg: ConfigDict, run_dir: Path) -> None:
+    """A run resumed with another ppo.num_timesteps keeps its segment ends: each complete
+    checkpoint at a segment end of the old plan must be one of the new plan."""
+    old = {int(b) for b in np.cumsum(segment_plan(saved))}
+    new = {int(b) for b in np.cumsum(segment_plan(cfg))}
+    for ckpt in completed_checkpoints(run_dir):
+        at = int(ckpt.name)
+        if at in old and at not in new:
+            raise ConfigError(
+                f"{run_dir}: cannot resume with ppo.num_timesteps={cfg.ppo.num_timesteps}: "
+                f"the checkpoint at {at} env steps ends a segment of the run but none of the "
+                f"new plan (segment ends every {segment_plan(cfg)[0]} steps); use a multiple "
+                "of train.checkpoint_every"
+            )
+
+
 def _prepare_run_dir(
     cfg: ConfigDict, run_dir: Path, refs: Sequence[str], resume: bool
 ) -> ConfigDict:
@@ -91,12 +132,17 @@ def _prepare_run_dir(
                 "run folder already exists; pass --resume to continue it or choose another --out",
             )
         saved = ConfigDict(json.loads(cfg_path.read_text()))
-        if saved.to_dict() != cfg.to_dict():
+        changed = _differing_keys(saved.to_dict(), cfg.to_dict())
+        fixed = [k for k in changed if k not in RESUME_KEYS]
+        if fixed:
             raise ConfigError(
-                f"{cfg_path}: --resume needs the run's own config; it differs "
-                "from the one given (drop --set/--config when resuming)"
+                f"{cfg_path}: --resume continues the run's own config; the one given differs "
+                f"in {', '.join(fixed)} (a resume may change only {', '.join(RESUME_KEYS)})"
             )
-        return saved
+        if changed:
+            _check_extension(saved, cfg, run_dir)
+            write_json(cfg_path, json.loads(cfg.to_json()))
+        return cfg
     write_json(cfg_path, json.loads(cfg.to_json()))
     write_json(run_dir / "references.json", list(refs))
     return cfg
