@@ -119,3 +119,21 @@ def test_eval_of_a_policy_against_pd_replay(policy, tmp_path):
         assert (out / "rollouts" / c / "short.npz").stat().st_size > 0
     assert report["artifacts"]["video"]["status"] == "written"
     assert (out / "videos" / "short.mp4").stat().st_size > 1000
+
+
+def test_shipped_policies_load_and_the_tracking_one_is_the_default():
+    import jax
+
+    from moim.paths import POLICIES_DIR
+    from moim.train.policy_io import load_policy
+
+    assert cli.default_policy() == POLICIES_DIR / "iiwa14_improved_general"
+    assert cli.run_task(cli.default_policy()) == "imitate"
+    grasp = POLICIES_DIR / "iiwa14_gripper_grasp_box_lift"
+    assert cli.run_task(grasp) == "grasp"
+    policy, cfg = load_policy(grasp)
+    assert cfg.env.robot == "iiwa14_gripper" and cfg.ppo.network.distribution == "normal"
+    size = json.loads((grasp / "policy.json").read_text())["observation_size"]
+    act = np.asarray(policy(np.zeros(size, np.float32), jax.random.PRNGKey(0)))
+    assert act.shape == (json.loads((grasp / "policy.json").read_text())["action_size"],)
+    assert np.all(np.isfinite(act))

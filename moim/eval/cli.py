@@ -44,7 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="RUN_OR_POLICY",
-        help="run folder or policy to evaluate (default: the shipped policy in data/policies/)",
+        help="run folder or policy to evaluate (default: the shipped tracking policy "
+        "data/policies/iiwa14_improved_general; the shipped grasp policy: "
+        "data/policies/iiwa14_gripper_grasp_box_lift)",
     )
     p.add_argument(
         "--reference",
@@ -166,21 +168,14 @@ def load_reference(path: Path, robot: str | None):
 
 
 def default_policy() -> Path:
-    """The shipped policy: the only folder in data/policies/ (or the one named default)."""
-    from moim.paths import POLICIES_DIR
+    """The shipped tracking policy, ``data/policies/<DEFAULT_POLICY>`` (the others there are
+    named with ``--run``)."""
+    from moim.paths import DEFAULT_POLICY, POLICIES_DIR
 
-    found = sorted(p for p in POLICIES_DIR.glob("*") if p.is_dir()) if POLICIES_DIR.is_dir() else []
-    if len(found) == 1:
-        return found[0]
-    for p in found:
-        if p.name == "default":
-            return p
-    if not found:
-        raise InputError(POLICIES_DIR, "no shipped policy here; pass --run RUN_DIR")
-    raise InputError(
-        POLICIES_DIR,
-        f"several policies ({', '.join(p.name for p in found)}); pass --run to pick one",
-    )
+    path = POLICIES_DIR / DEFAULT_POLICY
+    if not (path / "policy.json").is_file():
+        raise InputError(path, "the shipped policy is missing; pass --run RUN_DIR")
+    return path
 
 
 def run_task(run_path: Path) -> str:
