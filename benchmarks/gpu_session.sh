@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One lent-GPU session of moim benchmarks, in parts that each fit one 10-minute device call.
 #
-#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | general | grasp | study)
+#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | compile | general | grasp | study)
 #
 # Run from the repository root on the GPU machine, with .whl/ (../shared/tools/device_wheels.sh
 # + tqdm) and, for `general` and `study`, the protocol's training references in gpu_refs/
@@ -13,6 +13,8 @@
 #            steps/s vs batch and substeps (study: 20 x 1/240 s; improved: 5 x 4 ms);
 #   accuracy: `make train`'s default (improved, bundled sample) with the GPU defaults: compile,
 #            steady steps/s and wall time to a mean evaluation ee error below 1 cm;
+#   compile: make train's GPU default: cold compile (XLA defaults / GPU autotuning off), warm-cache
+#            compile, then PPO steps/s of the study preset (20 substeps);
 #   general: the generalisation protocol's training run (sample + dance_a + dance_b), improved
 #            preset with the GPU defaults (20M env steps);
 #   grasp:   the grasp env's steps/s at 2048 and 8192 envs, then `moim train --config grasp`'s
@@ -24,7 +26,7 @@
 #   study:   the same motions with the study preset (equal budget), then the study preset on
 #            the study's own reference with the study's 2e6-step budget.
 set -uo pipefail
-part=${1:?usage: gpu_session.sh speed|accuracy|general|grasp|study}
+part=${1:?usage: gpu_session.sh speed|accuracy|compile|general|grasp|study}
 shift  # the rest: extra arguments for the accuracy/grasp run (e.g. --set ppo.num_envs=...)
 OUT=${OUT:-/tmp/moim_gpu}
 mkdir -p "$OUT/$part"
@@ -74,6 +76,28 @@ accuracy)
     timeout "${WARM_LIMIT_S:-100}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
       --evals 20 --compile-cache /tmp/moim_cc --out "$OUT/$part/warm" "$@" 2>&1 | grep -v warp | tee -a "$log"
   fi
+  find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
+  ;;
+compile)
+  # make train's GPU default from a cold cache with XLA's default flags, cold with GPU
+  # autotuning off (--xla_gpu_autotune_level=0), warm (the first run's cache), then the
+  # study preset's PPO (20 x 1/240 s substeps); each stops at the first evaluation past
+  # its train.time_limit_s
+  for v in default noautotune; do
+    rm -rf "/tmp/cc_$v"
+    flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
+    XLA_FLAGS="$flags" timeout "${COLD_LIMIT_S:-150}" python3 benchmarks/bench_train_gpu.py --skip-env \
+      --target-ee 0.01 --evals 20 --compile-cache "/tmp/cc_$v" --out "$OUT/$part/cold_$v" \
+      --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
+      | grep -v warp | tee -a "$log"
+  done
+  timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+    --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/warm_default" \
+    --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | grep -v warp | tee -a "$log"
+  timeout "${STUDY_LIMIT_S:-160}" python3 benchmarks/bench_train_gpu.py --preset study --skip-env \
+    --target-ee 0.05 --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/study" \
+    --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
+    | grep -v warp | tee -a "$log"
   find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 general)

@@ -279,3 +279,14 @@ def test_training_spreads_over_two_host_devices_and_loads_on_one(tmp_path):
     size = json.loads((tmp_path / "run" / "policy.json").read_text())["observation_size"]
     act = np.asarray(policy(np.zeros(int(size), np.float32), jax.random.PRNGKey(0)))
     assert act.shape == (7,) and np.all(np.isfinite(act))
+
+
+@pytest.mark.parametrize("preset", ["improved", "study"])
+def test_each_imitation_preset_trains_on_its_bundled_reference_without_overrides(preset):
+    from moim.train.cli import default_references
+    from moim.train.tasks import make_env
+
+    refs, extra = default_references(preset)
+    cfg = default_config(preset, "cpu", extra)
+    env = make_env(cfg.env, refs)  # the reference's dt must be the preset's control period
+    assert env.observation_size > 0

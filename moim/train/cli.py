@@ -76,9 +76,10 @@ def bundled_reference(preset: str = "improved") -> Path:
     """The bundled reference a preset trains on without ``--reference``: moim's improved
     retargeting of the study's training video
     (``data/samples/seed/sample_video_reference_improved.npz``, made by ``moim retarget
-    data/samples/seed/sample_video_h36m17_3d.npz``), or for the grasp preset the box lift
-    (``data/samples/mocap/box_lift_reference_improved.npz``)."""
-    return GRASP_REFERENCE if preset == "grasp" else SAMPLE_REFERENCE
+    data/samples/seed/sample_video_h36m17_3d.npz``); for the study preset the study's own
+    reference of that video at its control rate (``sample_video_reference_qpos6.npz``); for
+    the grasp preset the box lift (``data/samples/mocap/box_lift_reference_improved.npz``)."""
+    return {"grasp": GRASP_REFERENCE, "study": STUDY_SAMPLE}.get(preset, SAMPLE_REFERENCE)
 
 
 def default_references(preset: str = "improved") -> tuple[list, list[str]]:
