@@ -94,10 +94,12 @@ compile)
   timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
     --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/warm_default" \
     --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | grep -v warp | tee -a "$log"
-  timeout "${STUDY_LIMIT_S:-160}" python3 benchmarks/bench_train_gpu.py --preset study --skip-env \
-    --target-ee 0.05 --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/study" \
-    --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
-    | grep -v warp | tee -a "$log"
+  if [ "${STUDY_LIMIT_S:-160}" -gt 0 ]; then  # STUDY_LIMIT_S=0 skips it
+    timeout "${STUDY_LIMIT_S:-160}" python3 benchmarks/bench_train_gpu.py --preset study --skip-env \
+      --target-ee 0.05 --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/study" \
+      --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
+      | grep -v warp | tee -a "$log"
+  fi
   find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 general)

@@ -31,16 +31,21 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def flat_keys(cfg: ConfigDict, prefix: str = "") -> list[str]:
-    """Every leaf key of ``cfg`` in dotted form."""
-    keys = []
+def flat_items(cfg: ConfigDict, prefix: str = "") -> dict[str, Any]:
+    """Every leaf of ``cfg`` by its dotted key."""
+    items: dict[str, Any] = {}
     for k, v in cfg.items():
         full = f"{prefix}{k}"
         if isinstance(v, ConfigDict):
-            keys.extend(flat_keys(v, full + "."))
+            items.update(flat_items(v, full + "."))
         else:
-            keys.append(full)
-    return keys
+            items[full] = v
+    return items
+
+
+def flat_keys(cfg: ConfigDict, prefix: str = "") -> list[str]:
+    """Every leaf key of ``cfg`` in dotted form."""
+    return list(flat_items(cfg, prefix))
 
 
 def apply_overrides(cfg: ConfigDict, overrides: Iterable[str] | dict[str, Any]) -> ConfigDict:

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from ml_collections import ConfigDict
 
+from moim.config import flat_items
 from moim.errors import ConfigError, InputError
 from moim.io import write_json
 from moim.motion.reference import ReferenceMotion
@@ -94,17 +95,6 @@ RESUME_KEYS = (
 )
 
 
-def _differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
-    keys = []
-    for key in sorted(set(a) | set(b)):
-        x, y = a.get(key), b.get(key)
-        if isinstance(x, dict) and isinstance(y, dict):
-            keys += _differing_keys(x, y, f"{prefix}{key}.")
-        elif x != y:
-            keys.append(f"{prefix}{key}")
-    return keys
-
-
 def _check_extension(saved: ConfigDict, cfg: ConfigDict, run_dir: Path) -> None:
     """A run resumed with another ppo.num_timesteps keeps its segment ends: each complete
     checkpoint at a segment end of the old plan must be one of the new plan."""
@@ -132,7 +122,9 @@ def _prepare_run_dir(
                 "run folder already exists; pass --resume to continue it or choose another --out",
             )
         saved = ConfigDict(json.loads(cfg_path.read_text()))
-        changed = _differing_keys(saved.to_dict(), cfg.to_dict())
+        a, b = flat_items(saved), flat_items(cfg)
+        missing = object()
+        changed = [k for k in sorted(a.keys() | b.keys()) if a.get(k, missing) != b.get(k, missing)]
         fixed = [k for k in changed if k not in RESUME_KEYS]
         if fixed:
             raise ConfigError(
