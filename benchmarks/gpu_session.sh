@@ -83,7 +83,7 @@ compile)
   # autotuning off (--xla_gpu_autotune_level=0), warm (the first run's cache), then the
   # study preset's PPO (20 x 1/240 s substeps); each stops at the first evaluation past
   # its train.time_limit_s
-  for v in default noautotune; do
+  for v in ${COLD_VARIANTS:-default noautotune}; do
     rm -rf "/tmp/cc_$v"
     flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
     XLA_FLAGS="$flags" timeout "${COLD_LIMIT_S:-150}" python3 benchmarks/bench_train_gpu.py --skip-env \
@@ -91,9 +91,11 @@ compile)
       --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
       | grep -v warp | tee -a "$log"
   done
-  timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
-    --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/warm_default" \
-    --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | grep -v warp | tee -a "$log"
+  if [ "${WARM_LIMIT_S:-90}" -gt 0 ]; then  # WARM_LIMIT_S=0 skips it
+    timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+      --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/warm_default" \
+      --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | grep -v warp | tee -a "$log"
+  fi
   if [ "${STUDY_LIMIT_S:-160}" -gt 0 ]; then  # STUDY_LIMIT_S=0 skips it
     timeout "${STUDY_LIMIT_S:-160}" python3 benchmarks/bench_train_gpu.py --preset study --skip-env \
       --target-ee 0.05 --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/study" \
