@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -134,7 +135,10 @@ def test_resume_changes_only_the_runs_length_and_keeps_its_segment_ends(tmp_path
     (run / "checkpoints" / f"{1024:012d}").mkdir(parents=True)
     (run / "checkpoints" / f"{1024:012d}" / "ppo_network_config.json").write_text("{}")
     (run / "config.json").write_text(cfg.to_json())
-    (run / "references.json").write_text("[]")
+    (run / "references.json").write_text('["<sinusoid>"]')
+    other = replace(_reference(), source="other.npz")
+    with pytest.raises(InputError, match="trained on <sinusoid>; resume it with the same"):
+        train(cfg, [other], run, progress=False, resume=True)
     changed = default_config("improved", "cpu", [*TINY, "ppo.learning_rate=0.001"])
     with pytest.raises(ConfigError, match="differs in ppo.learning_rate"):
         train(changed, [_reference()], run, progress=False, resume=True)

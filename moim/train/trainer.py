@@ -131,6 +131,14 @@ def _prepare_run_dir(
                 f"{cfg_path}: --resume continues the run's own config; the one given differs "
                 f"in {', '.join(fixed)} (a resume may change only {', '.join(RESUME_KEYS)})"
             )
+        refs_path = run_dir / "references.json"
+        trained = json.loads(refs_path.read_text()) if refs_path.exists() else list(refs)
+        if trained != list(refs):
+            raise InputError(
+                refs_path,
+                f"the run was trained on {', '.join(trained)}; resume it with the same "
+                f"references (--reference), not {', '.join(refs)}",
+            )
         if changed:
             _check_extension(saved, cfg, run_dir)
             write_json(cfg_path, json.loads(cfg.to_json()))
