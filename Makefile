@@ -59,13 +59,16 @@ train: setup
 eval: setup
 	$(BIN)/python -m moim.eval $(ARGS)
 
-# The README's test command. Slow tests (tiny PPO runs) are included: the whole suite
-# takes ~11 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
+# The README's test command. Slow tests (tiny PPO runs) are included. TEST_WORKERS pytest-xdist
+# workers (default 2: most of a test's time is single-threaded tracing and compiling); the
+# whole suite takes ~7 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
+# TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
 test: setup
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS)
 
 test-fast: setup
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow"
 
 lint: setup
 	$(BIN)/ruff check moim tests tools benchmarks experiments
