@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One lent-GPU session of moim benchmarks, in parts that each fit one 10-minute device call.
 #
-#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | compile | general | grasp | study)
+#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | compile | ppo | general | grasp | study)
 #
 # Run from the repository root on the GPU machine, with .whl/ (../shared/tools/device_wheels.sh
 # + tqdm) and, for `general` and `study`, the protocol's training references in gpu_refs/
@@ -15,6 +15,8 @@
 #            steady steps/s and wall time to a mean evaluation ee error below 1 cm;
 #   compile: make train's GPU default: cold compile (XLA defaults / GPU autotuning off), warm-cache
 #            compile, then PPO steps/s of the study preset (20 substeps);
+#   ppo:     PPO steps/s vs batch: the study preset (20 x 1/240 s substeps) at PPO_ENVS env
+#            counts (4096 8192 16384), PPO_STEPS env steps (10M) each, minibatch scaled;
 #   general: the generalisation protocol's training run (sample + dance_a + dance_b), improved
 #            preset with the GPU defaults (20M env steps);
 #   grasp:   the grasp env's steps/s at 2048 and 8192 envs, then `moim train --config grasp`'s
@@ -26,7 +28,7 @@
 #   study:   the same motions with the study preset (equal budget), then the study preset on
 #            the study's own reference with the study's 2e6-step budget.
 set -uo pipefail
-part=${1:?usage: gpu_session.sh speed|accuracy|compile|general|grasp|study}
+part=${1:?usage: gpu_session.sh speed|accuracy|compile|ppo|general|grasp|study}
 shift  # the rest: extra arguments for the accuracy/grasp run (e.g. --set ppo.num_envs=...)
 OUT=${OUT:-/tmp/moim_gpu}
 mkdir -p "$OUT/$part"
@@ -102,6 +104,13 @@ compile)
       --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
       | grep -v warp | tee -a "$log"
   fi
+  find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
+  ;;
+ppo)
+  timeout "${RUN_LIMIT_S:-540}" python3 benchmarks/bench_train_gpu.py --preset "${PRESET:-study}" --skip-env \
+    --ppo-envs ${PPO_ENVS:-4096 8192 16384} --evals 2 --target-ee 0.05 --out "$OUT/$part/sweep" \
+    --compile-cache "$MOIM_JAX_CACHE" --set ppo.num_timesteps="${PPO_STEPS:-10000000}" "$@" 2>&1 \
+    | grep -v warp | tee -a "$log"
   find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 general)
