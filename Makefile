@@ -61,7 +61,7 @@ eval: setup
 
 # The README's test command. Slow tests (tiny PPO runs) are included. TEST_WORKERS pytest-xdist
 # workers (default 2: most of a test's time is single-threaded tracing and compiling); the
-# whole suite takes ~7 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
+# whole suite takes ~7-8 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
 # TEST_WORKERS=0 runs it in one process.
 TEST_WORKERS ?= 2
 test: setup
