@@ -94,8 +94,11 @@ compile)
       | grep -v warp | tee -a "$log"
   done
   if [ "${WARM_LIMIT_S:-90}" -gt 0 ]; then  # WARM_LIMIT_S=0 skips it
-    timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
-      --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/warm_default" \
+    # warm: the first cold variant again, on the cache it filled (its XLA flags too)
+    v=${COLD_VARIANTS:-default}; v=${v%% *}
+    flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
+    XLA_FLAGS="$flags" timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+      --evals 20 --compile-cache "/tmp/cc_$v" --out "$OUT/$part/warm_$v" \
       --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | grep -v warp | tee -a "$log"
   fi
   if [ "${STUDY_LIMIT_S:-160}" -gt 0 ]; then  # STUDY_LIMIT_S=0 skips it
