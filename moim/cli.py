@@ -39,7 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
             if e.name and e.name.startswith("moim"):
                 continue  # stage not built in this checkout
             raise
-        p = sub.add_parser(name, help=module.help, description=module.__doc__)
+        p = sub.add_parser(
+            name,
+            help=module.help,
+            description=module.__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,  # keep the examples' lines
+        )
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser

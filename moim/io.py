@@ -19,11 +19,57 @@ import numpy as np
 from moim.errors import InputError
 
 
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists."""
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _check_writable_from(path: Path, target: Path) -> None:
+    """``target`` (not yet existing) can be created below ``path``'s nearest existing ancestor."""
+    base = _nearest_existing(target)
+    if not base.is_dir():
+        raise InputError(path, f"cannot write here: {base} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".moim-write-check.", dir=base)
+    except OSError as e:
+        raise InputError(
+            path, f"cannot write here: cannot create a file in {base} ({e.strerror or e})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_output_file(path: str | Path) -> Path:
+    """Fail before any work when ``path`` cannot be written as a file (a folder is in the way,
+    a parent is a file, no write permission); creates nothing."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "output is a folder, expected a file name")
+    _check_writable_from(path, path.parent)
+    return path
+
+
+def check_output_dir(path: str | Path) -> Path:
+    """Fail before any work when ``path`` cannot be used as an output folder (a file is in the
+    way, a parent is a file, no write permission); creates nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(path, "output folder exists and is a file")
+    _check_writable_from(path, path)
+    return path
+
+
 def atomic_write(path: str | Path, write_fn) -> Path:
     """Call ``write_fn(tmp_path)`` then rename into place: no half-written outputs."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    except OSError as e:
+        raise InputError(path, f"cannot write: {e.strerror or e}") from None
     os.close(fd)
     try:
         write_fn(Path(tmp))
@@ -75,11 +121,19 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
         raise InputError(path, "is a folder, expected an .npz file")
     if path.stat().st_size == 0:
         raise InputError(path, "file is empty")
+    with open(path, "rb") as f:
+        magic = f.read(6)
+    if magic == b"\x93NUMPY":
+        raise InputError(path, "is a single .npy array (numpy.save), expected an .npz archive")
+    if not magic.startswith(b"PK"):
+        raise InputError(path, "not an .npz file (not a zip archive as numpy.savez writes)")
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except ValueError as e:  # pickled object arrays
-        raise InputError(path, f"not a plain .npz (object arrays are not accepted): {e}") from None
+    except ValueError:  # pickled object arrays
+        raise InputError(
+            path, "holds pickled (object) arrays, which moim does not load; expected plain arrays"
+        ) from None
     except Exception as e:  # zipfile.BadZipFile, OSError, EOFError...
         raise InputError(path, f"not a readable .npz file ({type(e).__name__}: {e})") from None
 

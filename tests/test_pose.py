@@ -285,6 +285,24 @@ def test_bad_settings(tmp_path):
     assert not out.exists()
 
 
+def test_bad_output_paths_fail_before_extraction(tmp_path):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    (tmp_path / "folder.npz").mkdir()
+    out = tmp_path / "o.npz"
+    cases = [
+        (["-o", str(blocker / "o.npz")], "is a file, not a folder"),
+        (["-o", str(out), "--overlay", str(blocker / "ov.mp4")], "is a file, not a folder"),
+        (["-o", str(tmp_path)], "must be an .npz"),
+        (["-o", str(tmp_path / "folder.npz")], "is a folder"),
+        (["-o", str(out), "--overlay", str(SLP)], "overwrite the input video"),
+    ]
+    for argv, words in cases:
+        with pytest.raises(InputError, match=words):
+            run_cli(str(SLP), *argv)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocker", "folder.npz"]  # nothing new
+
+
 # ---------------------------------------------------------------- mediapipe loader
 
 

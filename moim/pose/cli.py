@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import warnings
 from pathlib import Path
 
 help = "3D arm motion + hand state from a video (MediaPipe Pose) -> HumanMotion .npz"
@@ -47,15 +48,24 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("GLOG_minloglevel", "2")  # quieter MediaPipe/TFLite logging
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     os.environ.setdefault("OPENCV_LOG_LEVEL", "FATAL")  # we report bad files ourselves
+    # MediaPipe 0.10.14 calls a protobuf API that protobuf 4.25 deprecates, once per run
+    warnings.filterwarnings("ignore", message=r"SymbolDatabase\.GetPrototype", category=UserWarning)
     from moim.config import apply_overrides
     from moim.errors import InputError
+    from moim.io import check_output_file
     from moim.pose.extract import default_config, extract_video
 
     out = Path(args.output)
     if out.suffix.lower() != ".npz":
         raise InputError(out, "output must be an .npz file")
-    if args.overlay and Path(args.overlay).suffix.lower() not in (".mp4", ".avi"):
-        raise InputError(args.overlay, "overlay must be an .mp4 or .avi file")
+    check_output_file(out)
+    if args.overlay:
+        if Path(args.overlay).suffix.lower() not in (".mp4", ".avi"):
+            raise InputError(args.overlay, "overlay must be an .mp4 or .avi file")
+        check_output_file(args.overlay)
+    for o in [out] + ([Path(args.overlay)] if args.overlay else []):
+        if Path(args.video).exists() and o.exists() and o.samefile(args.video):
+            raise InputError(o, "output would overwrite the input video")
     overrides = list(args.overrides)
     if args.model_complexity is not None:
         overrides.append(f"pose.model_complexity={args.model_complexity}")
@@ -64,11 +74,11 @@ def run(args: argparse.Namespace) -> int:
         args.video, arm=args.arm, cfg=cfg, fps=args.fps, progress=not args.no_progress
     )
     motion = result.motion
-    motion.save(out)
-    if args.overlay:
+    if args.overlay:  # first: a failed overlay leaves no motion file behind either
         from moim.pose.overlay import write_overlay
 
         write_overlay(args.overlay, result.info, result.image, args.arm, motion.hand_closed)
+    motion.save(out)
     s = motion.summary()
     seg = s["segment_length_m"]
     n = motion.notes

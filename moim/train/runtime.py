@@ -52,7 +52,49 @@ def configure(backend: str = "auto") -> str:
         else:
             os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAG}".strip()
     os.environ.setdefault("MUJOCO_GL", "egl")
+    check_gl_backend()
+    import_mjx_quietly()
     return chosen
+
+
+def check_gl_backend() -> None:
+    """``MUJOCO_GL=osmesa`` without the OSMesa library makes ``import mujoco`` itself fail deep
+    inside PyOpenGL; say so plainly instead."""
+    if os.environ.get("MUJOCO_GL", "").lower() != "osmesa" or "mujoco" in sys.modules:
+        return
+    import ctypes.util
+
+    if ctypes.util.find_library("OSMesa") is None:
+        from moim.errors import ConfigError
+
+        raise ConfigError(
+            "MUJOCO_GL=osmesa but the OSMesa library is not installed (Debian/Ubuntu: "
+            "libosmesa6); install it, or use MUJOCO_GL=egl (libegl1 libegl-mesa0 libgl1)"
+        )
+
+
+_WARP_NOTICES = ("Failed to import warp:", "Failed to import mujoco_warp:")
+
+
+def import_mjx_quietly() -> None:
+    """Import ``mujoco.mjx`` once with its two "Failed to import warp" lines left out: MJX 3.17
+    prints them on every import when the optional Warp backend is absent (moim does not use
+    it); anything else it prints still shows."""
+    if "mujoco.mjx" in sys.modules:
+        return
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            import mujoco.mjx  # noqa: F401
+    except ModuleNotFoundError:
+        pass  # a checkout without MJX: the stages that need it say so themselves
+    finally:
+        for line in buf.getvalue().splitlines():
+            if not line.startswith(_WARP_NOTICES):
+                print(line)
 
 
 def enable_compile_cache(path: str | None = None) -> None:

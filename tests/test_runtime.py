@@ -1,0 +1,45 @@
+"""Process setup (moim.train.runtime): what a fresh ``moim`` process prints and refuses."""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _python(code: str, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, **env},
+    )
+
+
+def test_mjx_import_notices_are_left_out_but_mjx_loads() -> None:
+    r = _python(
+        "from moim.train.runtime import configure; configure('cpu'); "
+        "import mujoco.mjx as mjx; print('mjx', hasattr(mjx, 'step'))",
+        JAX_PLATFORMS="cpu",
+    )
+    assert r.returncode == 0, r.stderr
+    assert "Failed to import" not in r.stdout + r.stderr
+    assert "mjx True" in r.stdout
+
+
+@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa installed")
+def test_osmesa_without_the_library_is_a_clear_error() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "moim.train", "--set", "ppo.num_timesteps=1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "MUJOCO_GL": "osmesa", "JAX_PLATFORMS": "cpu"},
+    )
+    assert r.returncode == 2
+    assert "MUJOCO_GL=osmesa" in r.stderr and "libosmesa6" in r.stderr
+    assert "Traceback" not in r.stderr
