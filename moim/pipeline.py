@@ -11,6 +11,9 @@ A stage is skipped when its output exists and ``DIR/stages.json`` records the sa
 (file size + mtime + SHA-256 of the upstream output) and the same settings; ``--force``
 redoes everything. An interrupted training run is resumed from its last checkpoint. Every
 output is written atomically, so a failure in a late stage never loses earlier outputs.
+Every option and override (``--retarget-set``, ``--train-set``, ``--video-seconds``,
+``--out``...) is checked before the first stage runs and before ``DIR`` is created; a run
+that fails before writing anything removes the folders it created.
 """
 
 from __future__ import annotations
@@ -110,14 +113,91 @@ class StageLog:
         write_json(self.path, self.entries)
 
 
+def check_options(args: argparse.Namespace, backend: str, out: Path) -> None:
+    """Every option and override, before any stage runs and before ``out`` is created:
+    the input, ``--out``, ``--format``, ``--retarget-set`` (the retargeting config),
+    ``--train-set`` (the training config built as the train stage builds it), the
+    reference/env agreement (robot, dt) and ``--video-seconds``."""
+    from moim.errors import ConfigError, UnknownNameError
+    from moim.io import check_output_dir
+    from moim.retarget import make_config
+    from moim.sources import LOADERS
+
+    src = args.input
+    if not src.exists():
+        raise InputError(src, "file does not exist")
+    if src.is_dir():
+        raise InputError(src, "is a folder, expected a video or a motion file")
+    check_output_dir(out)
+    is_video = src.suffix.lower() in VIDEO_SUFFIXES
+    if args.format is not None:
+        if is_video:
+            raise ConfigError(f"--format is for motion files; {src.name} is a video (extracted)")
+        if args.format not in LOADERS:
+            raise UnknownNameError("motion format (--format)", args.format, list(LOADERS))
+    if not args.video_seconds > 0:  # NaN too
+        raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
+    try:
+        rcfg = make_config(args.mode, overrides=args.retarget_set)
+    except ConfigError as e:
+        raise ConfigError(f"--retarget-set: {e}") from None
+    from moim.envs.config import control_dt
+    from moim.robots import get_robot
+    from moim.train.config import default_config
+
+    try:
+        tcfg = default_config(args.config, backend, args.train_set)
+    except ConfigError as e:
+        raise ConfigError(f"--train-set: {e}") from None
+    env = tcfg.env
+    try:
+        get_robot(env.robot)
+    except UnknownNameError as e:
+        raise UnknownNameError("robot (--train-set env.robot)", e.name, e.known) from None
+    if env.robot != rcfg.robot:
+        raise ConfigError(
+            f"--train-set env.robot={env.robot} but retargeting makes {rcfg.robot!r} references"
+        )
+    dt, ctrl = float(rcfg.timing.dt), control_dt(env)
+    if abs(dt - ctrl) > 1e-6 * ctrl and not env.reference.resample:
+        raise ConfigError(
+            f"--mode {args.mode} makes references at dt {dt:.6g} s (timing.dt) but the "
+            f"--config {args.config} env's control dt is {ctrl:.6g} s (env.substeps x "
+            "env.physics_dt); pair --mode faithful with --config study and --mode improved "
+            f"with --config improved, or pass --retarget-set timing.dt={ctrl:.6g} or "
+            "--train-set env.reference.resample=true"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     from moim.train.runtime import configure
 
     backend = configure(args.backend)  # XLA flags before anything initialises JAX
+    out = args.out or Path("out") / args.input.stem
+    check_options(args, backend, out)  # before any work and before out exists
+    top = out.absolute()
+    created = [p for p in (top, *top.parents) if not p.exists()]  # out first
+    try:
+        rc = _run_stages(args, backend, out)
+    except BaseException:
+        _remove_if_empty(created)
+        raise
+    if rc:
+        _remove_if_empty(created)
+    return rc
+
+
+def _remove_if_empty(created: list[Path]) -> None:
+    """A run that failed before writing anything leaves no empty folders behind: removes the
+    folders this run created (``out`` and any missing parents), innermost first, if empty."""
+    for folder in created:
+        if not folder.is_dir() or any(folder.iterdir()):
+            return
+        folder.rmdir()
+
+
+def _run_stages(args: argparse.Namespace, backend: str, out: Path) -> int:
     src = args.input
-    if not src.exists():
-        raise InputError(src, "file does not exist")
-    out = args.out or Path("out") / src.stem
     out.mkdir(parents=True, exist_ok=True)
     log = StageLog(out, args.force)
     is_video = src.suffix.lower() in VIDEO_SUFFIXES

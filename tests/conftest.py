@@ -17,3 +17,16 @@ def pytest_configure(config):
     from moim.train.runtime import enable_compile_cache
 
     enable_compile_cache(tempfile.mkdtemp(prefix="moim-jax-cache-"))
+
+
+def bad_output_dirs(tmp_path):
+    """Output folders no command may use, -> the words of their error: a file in the way, a
+    path under a file and (on Linux) a place nobody can write; tmp_path then holds ``afile``."""
+    from pathlib import Path
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cases = {afile: "output folder exists and is a file", afile / "out": "is a file, not a folder"}
+    if Path("/proc").is_dir():
+        cases[Path("/proc/moim-out")] = "cannot write here"
+    return afile, cases

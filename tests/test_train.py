@@ -127,7 +127,7 @@ def test_load_policy_rejects_non_policy_folders(tmp_path):
         load_policy(tmp_path)
 
 
-def test_resume_changes_only_the_runs_length_and_keeps_its_segment_ends(tmp_path):
+def test_resume_changes_only_the_runs_length_and_checks_before_writing(tmp_path):
     from moim.train.trainer import train
 
     cfg = default_config("improved", "cpu", TINY)
@@ -152,8 +152,11 @@ def test_resume_changes_only_the_runs_length_and_keeps_its_segment_ends(tmp_path
     (run / "config.json").write_text(short.to_json())
     (run / "checkpoints" / f"{1536:012d}").mkdir()
     (run / "checkpoints" / f"{1536:012d}" / "ppo_network_config.json").write_text("{}")
+    # a longer plan continues from the last segment end both plans share (1024: the run's last
+    # segment, 1024-1536, is trained again); that checkpoint is checked before anything is
+    # written, so the run's config stays as it was
     longer = default_config("improved", "cpu", [*TINY, "ppo.num_timesteps=4096"])
-    with pytest.raises(ConfigError, match="checkpoint at 1536 env steps ends a segment"):
+    with pytest.raises(InputError, match=f"{1024:012d}: cannot restore the checkpoint"):
         train(longer, [_reference()], run, progress=False, resume=True)
     assert json.loads((run / "config.json").read_text())["ppo"]["num_timesteps"] == 1536
 
@@ -201,6 +204,11 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     assert saved["ppo"]["num_timesteps"] == 2048
     lines = [json.loads(x) for x in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
     assert [x["steps"] for x in lines] == [1024, 2048]
+    part_lines = (tmp_path / "part" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["steps"] for x in part_lines] == [1024, 2048]
+    # training wall time to each checkpoint, summed over the calls (here two)
+    walls = json.loads((tmp_path / "part" / "wall_times.json").read_text())
+    assert set(walls) == {"1024", "2048"} and 0 < walls["1024"] < walls["2048"]
     assert all("ee_error_m" in x and "joint_pos" in x["reward"] for x in lines)
     assert list((tmp_path / "full" / "tb").iterdir())
     policy, run_cfg = load_policy(tmp_path / "full")

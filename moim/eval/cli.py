@@ -28,7 +28,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from moim.errors import ConfigError, InputError, MoimError
+from moim.errors import ConfigError, InputError, MoimError, UnknownNameError
 from moim.paths import SAMPLES_DIR
 
 help = "evaluate a policy on reference motions against baselines (metrics.json, plots, video)"
@@ -36,6 +36,7 @@ help = "evaluate a policy on reference motions against baselines (metrics.json, 
 SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
 POLICY = "policy"
 STUDY_RUN = "study_run"
+ROLLOUT_ROBOT = "iiwa14"  # robot of --rollout files when --robot is not given
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -106,7 +107,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="resample references whose dt differs from a policy's control period (cubic "
         "spline) instead of stopping with an error",
     )
-    p.add_argument("--robot", default="iiwa14", help="robot for --rollout files (default iiwa14)")
+    p.add_argument(
+        "--robot",
+        default=None,
+        help=f"robot of the --rollout files (default {ROLLOUT_ROBOT}); a policy is evaluated "
+        "on the robot of its own run config, so without --rollout this is ignored",
+    )
     p.add_argument(
         "--episodes",
         type=int,
@@ -158,6 +164,56 @@ def parse_thresholds(items: list[str]):
             raise ConfigError(f"--set {item!r}: the value must be a positive number")
         th = replace(th, **{key: float(v)})
     return th
+
+
+def rollout_robot(args: argparse.Namespace) -> str:
+    """The robot of the ``--rollout`` files: ``--robot``, else the default."""
+    return args.robot or ROLLOUT_ROBOT
+
+
+def check_robot_arg(args: argparse.Namespace) -> None:
+    """An unknown ``--robot`` is an error before anything runs (with or without --rollout)."""
+    from moim.robots import get_robot
+
+    if args.robot is not None:
+        try:
+            get_robot(args.robot)
+        except UnknownNameError as e:
+            raise ConfigError(f"--robot: {e}") from None
+
+
+def note_ignored_robot(args: argparse.Namespace, robot: str) -> None:
+    """Say so when ``--robot`` names another robot than the policy's (it is then unused)."""
+    if args.robot is not None and args.robot != robot:
+        print(
+            f"moim eval: --robot {args.robot} ignored: the policy runs on its config's robot "
+            f"{robot} (--robot is for --rollout files)",
+            file=sys.stderr,
+        )
+
+
+def check_reference_dts(run_path: Path, env_config, refs, paths) -> None:
+    """References at another dt than the control period of the policy at ``run_path`` are
+    an error naming the file and eval's own remedy (``--resample``), unless the env config
+    resamples them."""
+    try:
+        from moim.envs.reference_bank import DT_TOLERANCE
+    except ModuleNotFoundError:
+        return  # no env stage: building the env says so
+    try:
+        if bool(env_config.reference.get("resample", False)):
+            return
+        dt = float(env_config.substeps) * float(env_config.physics_dt)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return  # a config this moim cannot read: the env build names the run
+    for ref, path in zip(refs, paths, strict=True):
+        if abs(ref.dt - dt) > DT_TOLERANCE * dt:
+            raise InputError(
+                path,
+                f"reference dt {ref.dt:.6g} s differs from the env control dt {dt:.6g} s "
+                f"(substeps x physics_dt) of the policy {run_path}; pass --resample to "
+                f"resample it (cubic spline), or use a reference made at dt {dt:.6g} s",
+            )
 
 
 def load_reference(path: Path, robot: str | None):
@@ -216,9 +272,12 @@ def rollouts_from_policies(args, baselines) -> tuple[dict, dict, dict]:
     if STUDY_RUN in baselines:
         runs[STUDY_RUN] = C.load_run(baselines[STUDY_RUN])
     robot = str(runs[POLICY].env_config["robot"])
+    note_ignored_robot(args, robot)
     ref_paths = list(args.reference or [SAMPLE_REFERENCE])
     refs = [load_reference(p, robot) for p in ref_paths]
     names = _names(ref_paths)
+    for r in runs.values():  # before any env is built: eval's own advice
+        check_reference_dts(r.path, C.env_config(r, resample=args.resample), refs, ref_paths)
     envs = {
         c: C.make_env(r, C.env_config(r, resample=args.resample), refs, ref_paths)
         for c, r in runs.items()
@@ -256,7 +315,7 @@ def rollouts_from_files(args) -> tuple[dict, dict, dict]:
         controllers[name][ref_name] = r
     refs: dict[str, Any] = {}
     for p, n in zip(args.reference or [], _names(list(args.reference or [])), strict=True):
-        refs[n] = (p, load_reference(p, args.robot))
+        refs[n] = (p, load_reference(p, rollout_robot(args)))
     return controllers, refs, {"run_name": "rollouts", "logs": {}}
 
 
@@ -343,6 +402,27 @@ def check_video_args(args: argparse.Namespace) -> None:
             raise ConfigError(
                 "--source-video needs exactly one --reference (the motion the video shows)"
             )
+        check_source_video(args.source_video)
+
+
+def check_source_video(path: Path) -> None:
+    """The source video opens and yields a frame (a corrupt file fails here, not after the
+    rollouts)."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        opened = cap.isOpened()
+        ok = opened and cap.read()[0]
+    finally:
+        cap.release()
+    if not ok:
+        raise InputError(
+            path,
+            "cannot open the source video"
+            + ("" if not opened else " (no frame could be decoded)")
+            + ": not a video file OpenCV can read, or corrupt",
+        )
 
 
 def source_times(rollout, ref):
@@ -375,27 +455,29 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
     from moim import __version__
     from moim.eval.report import build_report
-    from moim.io import write_json
+    from moim.io import check_output_dir, write_json
     from moim.paths import RUNS_DIR
     from moim.robots import get_robot
 
     thresholds = parse_thresholds(args.set)
     check_video_args(args)
+    check_robot_arg(args)
+    run_path = None if args.rollout else (args.run if args.run is not None else default_policy())
+    out = args.out or RUNS_DIR / "eval" / ("rollouts" if run_path is None else run_path.name)
+    check_output_dir(out)  # before any rollout
     if args.rollout:
         controllers, refs, info = rollouts_from_files(args)
     else:
         from moim.eval.controllers import prepare_runtime
 
         prepare_runtime()
-        run_path = args.run if args.run is not None else default_policy()
         if run_task(run_path) == "grasp":
             from moim.eval.grasp_report import run_grasp
 
             return run_grasp(args, run_path)
         controllers, refs, info = rollouts_from_policies(args, parse_baselines(args.baselines))
     policy = POLICY if POLICY in controllers else next(iter(controllers))
-    spec = get_robot(next((ref.robot for _, ref in refs.values()), args.robot))
-    out = args.out or RUNS_DIR / "eval" / info["run_name"]
+    spec = get_robot(next((ref.robot for _, ref in refs.values()), rollout_robot(args)))
 
     meta = {
         "created": datetime.now(UTC).isoformat(timespec="seconds"),

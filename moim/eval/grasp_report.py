@@ -14,7 +14,6 @@ writes to ``--out``:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,7 +35,12 @@ def run_references(run_path: Path, given: list[Path] | None) -> list[Path]:
         return list(given)
     listed = run_path / "references.json"
     if listed.is_file():
-        paths = [Path(p) for p in json.loads(listed.read_text())]
+        from moim.train.trainer import read_reference_entries
+
+        # the reference files trained on; runs made before references.json recorded them
+        # list the motions they were made from (used when they are reference files)
+        entries = read_reference_entries(listed)
+        paths = [Path(e["path"] or e["source"] or "") for e in entries]
         if paths and all(p.suffix == ".npz" and p.is_file() for p in paths):
             return paths
     return [GRASP_REFERENCE]
@@ -44,21 +48,28 @@ def run_references(run_path: Path, given: list[Path] | None) -> list[Path]:
 
 def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
     from moim import __version__
+    from moim.config import apply_overrides
+    from moim.eval.cli import check_reference_dts, note_ignored_robot
     from moim.eval.render import RenderUnavailable, VideoConfig
     from moim.grasp.evaluate import EVAL_SEED, evaluate, make_eval_env, summary_line
     from moim.grasp.render import object_params, render_episode
-    from moim.io import write_json
+    from moim.io import check_output_dir, write_json
     from moim.paths import RUNS_DIR
     from moim.sources.study_reference import load_any_reference
     from moim.train.policy_io import load_policy
 
     if args.episodes < 1:
         raise InputError(run_path, f"--episodes must be >= 1, got {args.episodes}")
+    out = check_output_dir(args.out or RUNS_DIR / "eval" / run_path.name)  # before any work
     policy_fn, config = load_policy(run_path)
+    note_ignored_robot(args, str(config.env.robot))
     ref_paths = run_references(run_path, args.reference)
     refs = [load_any_reference(p) for p in ref_paths]
-    env = make_eval_env(config.env, refs)
-    out = args.out or RUNS_DIR / "eval" / run_path.name
+    env_cfg = config.env
+    if args.resample:
+        env_cfg = apply_overrides(env_cfg, {"reference.resample": True})
+    check_reference_dts(run_path, env_cfg, refs, ref_paths)
+    env = make_eval_env(env_cfg, refs)
     results: dict[str, Any] = {}
     per_episode: dict[str, Any] = {}
     rollout = None

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from moim.errors import InputError
 from moim.io import check_array, check_format, read_npz, require, save_npz
 
 FORMAT = "moim.rollout"
@@ -95,9 +96,17 @@ class Rollout:
         check_format(path, data, FORMAT, (VERSION,))
         kw = {k: require(path, data, k) for k in _ARRAYS}
         terms = {k.split("/", 1)[1]: data[k] for k in data if k.startswith("reward/")}
-        return cls(
-            dt=float(require(path, data, "dt")),
-            reward_terms=terms,
-            meta=json.loads(str(data.get("meta", "{}"))),
-            **kw,
-        )
+        try:
+            meta = json.loads(str(data.get("meta", "{}")))
+        except json.JSONDecodeError as e:
+            raise InputError(path, f"'meta' is not valid JSON ({e})") from None
+        if np.ndim(kw["qpos"]) != 2 or np.ndim(kw["link_pos"]) != 3:
+            raise InputError(
+                path,
+                f"'qpos' has shape {np.shape(kw['qpos'])}, expected (T, J); 'link_pos' has "
+                f"shape {np.shape(kw['link_pos'])}, expected (T, L, 3)",
+            )
+        try:
+            return cls(dt=float(require(path, data, "dt")), reward_terms=terms, meta=meta, **kw)
+        except InputError as e:  # shape checks of __post_init__: name this file
+            raise InputError(path, e.problem) from None

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from moim.retarget.settings import MODES, default_config
+from moim.retarget.settings import MODES, default_config, make_config, supported_robots
 
 if TYPE_CHECKING:
     from moim.motion.human import HumanMotion
     from moim.motion.reference import ReferenceMotion
 
-__all__ = ["MODES", "default_config", "retarget"]
+__all__ = ["MODES", "default_config", "make_config", "retarget", "supported_robots"]
 
 
 def retarget(
@@ -42,17 +42,8 @@ def retarget(
     (``ik_frames``, ``ik_seconds``, ``ik_iterations``), which are kept out of the result so
     that it is deterministic.
     """
-    from moim.config import apply_overrides
-    from moim.errors import ConfigError
     from moim.retarget import pipeline
-    from moim.robots import get_robot
 
-    get_robot(robot)  # unknown names -> the list of known robots
-    cfg = apply_overrides(default_config(mode), {"robot": robot})
-    if overrides:
-        cfg = apply_overrides(cfg, overrides)
-    for key, want in (("mode", mode), ("robot", robot)):
-        if cfg[key] != want:
-            raise ConfigError(f"set {key!r} with the {key} argument (--{key}), not as an override")
+    cfg = make_config(mode, robot, overrides)  # validated: bad settings fail before any work
     run = pipeline.retarget_faithful if mode == "faithful" else pipeline.retarget_improved
     return run(motion, cfg, {} if stats is None else stats)

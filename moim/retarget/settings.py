@@ -4,7 +4,8 @@
 ``default_config("improved")`` is moim's whole-arm retargeting. Override with
 :func:`moim.config.apply_overrides`, e.g. ``{"smoothing.cutoff_hz": 4.0}`` or, on the
 command line, ``--set timing.dt=0.01``. The full config used is stored in every reference
-file (key ``settings``).
+file (key ``settings``). :func:`make_config` builds and :func:`validate` checks a config
+(ranges of every value, the QP solver, the robot: :func:`supported_robots`) before any work.
 """
 
 from __future__ import annotations
@@ -138,3 +139,202 @@ def default_config(mode: str = "improved") -> ConfigDict:
     if mode == "improved":
         return improved_config()
     raise UnknownNameError("retargeting mode", mode, list(MODES))
+
+
+# --- validation ------------------------------------------------------------------------------
+# Every check runs before any work (``moim retarget`` calls :func:`make_config` before it
+# loads the motion); each error names the setting (dotted key) and the allowed range.
+
+IK_START = ("previous", "zero")
+FRAME_TYPES = ("body", "site")
+ARM_JOINTS = 7  # the retargeting IK seeds and site roles are those of a 7-joint arm
+
+
+def make_config(mode: str = "improved", robot: str = "iiwa14", overrides=None) -> ConfigDict:
+    """``default_config(mode)`` for ``robot`` with dotted ``overrides`` applied, validated."""
+    from moim.config import apply_overrides
+    from moim.errors import ConfigError
+
+    cfg = apply_overrides(default_config(mode), {"robot": robot})
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    for key, want in (("mode", mode), ("robot", robot)):
+        if cfg[key] != want:
+            raise ConfigError(f"set {key!r} with the {key} argument (--{key}), not as an override")
+    validate(cfg)
+    return cfg
+
+
+def supported_robots() -> list[str]:
+    """Registry robots retargeting can drive: a 7-joint arm whose ``robot`` MJCF has no other
+    degrees of freedom (the IK, the reference format and the imitation env work on exactly
+    the arm's joints)."""
+    from moim.robots import available_robots
+
+    return [n for n in available_robots() if _arm_only_dofs(n) is None]
+
+
+def _arm_only_dofs(name: str) -> str | None:
+    """Why robot ``name`` cannot be retargeted onto, or None when it can."""
+    from moim.robots import get_robot
+
+    spec = get_robot(name)
+    if spec.num_joints != ARM_JOINTS:
+        return f"it has {spec.num_joints} joints, retargeting drives {ARM_JOINTS}"
+    nq = spec.load_model("robot").nq
+    if nq != spec.num_joints:
+        return (
+            f"its MJCF has {nq} joint coordinates for its {spec.num_joints} arm joints "
+            "(a gripper or other extra joints)"
+        )
+    return None
+
+
+def check_robot(name: str) -> None:
+    """Reject robots retargeting does not support, listing those it does."""
+    from moim.errors import ConfigError
+    from moim.robots import get_robot
+
+    get_robot(name)  # unknown names -> the list of known robots
+    why = _arm_only_dofs(name)
+    if why is not None:
+        hint = ""
+        from moim.grasp.assets import COMPATIBLE_ROBOTS
+
+        if name in COMPATIBLE_ROBOTS:
+            hint = (
+                f"; for grasping retarget onto {COMPATIBLE_ROBOTS[0]!r} (same arm): the grasp "
+                f"env (moim train --config grasp) takes {COMPATIBLE_ROBOTS[0]!r} references"
+            )
+        raise ConfigError(
+            f"robot {name!r} (--robot) cannot be retargeted onto: {why}; retargeting supports: "
+            f"{', '.join(supported_robots()) or '(none)'}{hint}"
+        )
+
+
+def _get(cfg: ConfigDict, key: str):
+    node = cfg
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def _is_number(v) -> bool:
+    import math
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _need(cfg: ConfigDict, key: str, ok, want: str) -> None:
+    from moim.errors import ConfigError
+
+    v = _get(cfg, key)
+    if not ok(v):
+        raise ConfigError(f"retarget setting {key} must be {want}, got {v!r}")
+
+
+def _positive(cfg, *keys):
+    for k in keys:
+        _need(cfg, k, lambda v: _is_number(v) and v > 0, "a number > 0")
+
+
+def _non_negative(cfg, *keys):
+    for k in keys:
+        _need(cfg, k, lambda v: _is_number(v) and v >= 0, "a number >= 0")
+
+
+def _int_at_least(cfg, lo, *keys):
+    for k in keys:
+        _need(cfg, k, lambda v, lo=lo: _is_int(v) and v >= lo, f"an integer >= {lo}")
+
+
+def _choice(cfg, key, allowed):
+    _need(cfg, key, lambda v: v in allowed, f"one of {', '.join(map(str, allowed))}")
+
+
+def validate(cfg: ConfigDict) -> None:
+    """Reject settings that would crash or silently mis-retarget, naming the dotted key
+    (checks the robot, the QP solver and the IK's target frame too)."""
+    import qpsolvers
+
+    from moim.errors import ConfigError
+    from moim.retarget.rescale import LENGTH_SETS, chain_lengths
+    from moim.robots import get_robot
+
+    _choice(cfg, "mode", MODES)
+    check_robot(cfg.robot)
+    spec = get_robot(cfg.robot)
+    _non_negative(cfg, "gaps.max_gap_s")
+    _positive(cfg, "quality.converged_tol_m", "quality.flip_jump_rad", "quality.jump_rad")
+    _choice(cfg, "rescale.lengths", LENGTH_SETS)
+    chain_lengths(spec, cfg.rescale.lengths)  # "study" needs the robot's study lengths
+    solvers = list(qpsolvers.available_solvers)
+    _need(
+        cfg,
+        "ik.solver",
+        lambda v: v in solvers,
+        f"an installed QP solver ({', '.join(solvers) or 'none installed'})",
+    )
+    _int_at_least(cfg, 1, "ik.max_iters", "ik.first_frame_iters")
+    _non_negative(cfg, "ik.tol_m", "ik.damping")
+    _positive(cfg, "timing.dt")
+    if cfg.mode == "faithful":
+        _int_at_least(cfg, 1, "densify.upsample_frames")
+        _int_at_least(cfg, 0, "densify.jump_points")
+        _positive(cfg, "densify.jump_threshold_rad")
+        _choice(cfg, "ik.target_frame_type", FRAME_TYPES)
+        _choice(cfg, "ik.start", IK_START)
+        _non_negative(cfg, "ik.rest_cost")
+        _need(cfg, "smoothing.lowess_frac", lambda v: _is_number(v) and 0 < v <= 1, "in (0, 1]")
+        _need(
+            cfg,
+            "timing.keep_joints",
+            lambda v: _is_int(v) and 1 <= v <= spec.num_joints,
+            f"an integer in 1..{spec.num_joints}",
+        )
+        model = spec.load_model("robot")
+        frame, kind = cfg.ik.target_frame, cfg.ik.target_frame_type
+        try:
+            model.body(frame) if kind == "body" else model.site(frame)
+        except (KeyError, TypeError):
+            raise ConfigError(
+                f"retarget setting ik.target_frame: robot {spec.name!r} has no {kind} "
+                f"named {frame!r}"
+            ) from None
+    else:
+        _need(cfg, "smoothing.cutoff_hz", _is_number, "a number (<= 0: off)")
+        _int_at_least(cfg, 1, "smoothing.order")
+        _need(
+            cfg,
+            "timing.time_scale",
+            lambda v: _is_number(v) and v >= 1,
+            "a number >= 1 (a slow-down factor)",
+        )
+        _need(
+            cfg,
+            "timing.max_time_scale",
+            lambda v: _is_number(v) and v >= cfg.timing.time_scale,
+            f"a number >= timing.time_scale ({cfg.timing.time_scale})",
+        )
+        _positive(cfg, "timing.speed_margin")
+        _need(
+            cfg,
+            "timing.speed_percentile",
+            lambda v: _is_number(v) and 0 <= v <= 100,
+            "a percentile in [0, 100]",
+        )
+        _positive(cfg, "ik.wrist_cost", "ik.posture_singular_damping")
+        _non_negative(
+            cfg,
+            "ik.elbow_cost",
+            "ik.posture_cost",
+            "ik.task_lm_damping",
+            "ik.step_tol_rad",
+            "ik.first_frame_cost_tol",
+        )
+        _int_at_least(cfg, 0, "ik.reach_seeds")
+        _int_at_least(cfg, 1, "ik.reach_iters")

@@ -13,6 +13,7 @@ video), on the GPU when there is one, into runs/<config>-<date>. Examples:
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -26,6 +27,8 @@ GRASP_REFERENCE = SAMPLES_DIR / "mocap" / "box_lift_reference_improved.npz"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    if Path(sys.argv[0]).parts[-2:] == ("train", "__main__.py"):
+        p.prog = "python -m moim.train"  # started that way, not as ``moim train``
     p.add_argument(
         "--reference",
         nargs="+",
@@ -116,8 +119,11 @@ def _preset_of(cfg) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from moim.io import check_output_dir
     from moim.train.runtime import configure, enable_compile_cache
 
+    if args.out is not None:
+        check_output_dir(args.out)  # before any work
     backend = configure(args.backend)  # before JAX initialises
     import jax
 
@@ -133,6 +139,9 @@ def run(args: argparse.Namespace) -> int:
         backend = "cpu"
     saved = _resumed_config(args) if args.resume else None
     preset = _preset_of(saved) if saved is not None else (args.config or "improved")
+    out = args.out or RUNS_DIR / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    check_output_dir(out)
+    ref_paths = list(args.reference) if args.reference else [bundled_reference(preset)]
     if args.reference:
         refs, extra = [load_reference(r) for r in args.reference], []
     else:
@@ -147,12 +156,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         cfg = apply_overrides(default_config(preset, backend), [*extra, *args.set])
     validate(cfg)
-    out = args.out or RUNS_DIR / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     print(
         f"moim train: {preset} config, {backend} ({jax.devices()[0].device_kind}), "
         f"{cfg.ppo.num_timesteps:,} env steps x {cfg.ppo.num_envs} envs -> {out}"
     )
-    result = train(cfg, refs, out, resume=args.resume, progress=not args.quiet)
+    result = train(
+        cfg,
+        refs,
+        out,
+        resume=args.resume,
+        progress=not args.quiet,
+        reference_paths=[str(r) for r in ref_paths],
+    )
     print(f"moim train: {result.env_steps:,} env steps in {result.wall_time_s:.0f} s -> {out}")
     if result.stopped == "time_limit":
         print(

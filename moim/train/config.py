@@ -126,6 +126,7 @@ def validate(cfg: ConfigDict) -> None:
     ):
         if int(p[key]) < 1:
             raise ConfigError(f"ppo.{key} must be >= 1, got {p[key]}")
+    _check_ppo_numbers(p)
     if (p.batch_size * p.num_minibatches) % p.num_envs:
         raise ConfigError(
             f"ppo.batch_size x ppo.num_minibatches ({p.batch_size} x "
@@ -140,12 +141,58 @@ def validate(cfg: ConfigDict) -> None:
         )
     if dist == "normal" and not float(net.get("init_noise_std", 1.0)) > 0:
         raise ConfigError("ppo.network.init_noise_std must be > 0")
+    if not float(net.get("mean_init_std", 0.0)) >= 0:
+        raise ConfigError(f"ppo.network.mean_init_std must be >= 0, got {net.mean_init_std}")
+    for key in ("policy_hidden_layer_sizes", "value_hidden_layer_sizes"):
+        sizes = list(net[key])
+        if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in sizes):
+            raise ConfigError(f"ppo.network.{key} must be layer sizes >= 1, got {sizes}")
+    _check_activation(str(net.activation))
     if cfg.train.evals_per_segment < 1:
         raise ConfigError("train.evals_per_segment must be >= 1")
     if cfg.train.checkpoint_every < 1:
         raise ConfigError("train.checkpoint_every must be >= 1 env step")
+    if int(cfg.train.log_every) < 1:
+        raise ConfigError(f"train.log_every must be >= 1 env step, got {cfg.train.log_every}")
     if float(cfg.train.get("time_limit_s", 0.0)) < 0:
         raise ConfigError("train.time_limit_s must be >= 0 s (0: no limit)")
+
+
+# PPO numbers outside these ranges make Brax learn nothing, diverge or fail deep inside JAX:
+# key -> (range as printed, test)
+_PPO_RANGES = {
+    "learning_rate": ("> 0", lambda v: v > 0),
+    "entropy_cost": (">= 0", lambda v: v >= 0),
+    "discounting": ("in (0, 1]", lambda v: 0 < v <= 1),
+    "gae_lambda": ("in [0, 1]", lambda v: 0 <= v <= 1),
+    "clipping_epsilon": ("> 0", lambda v: v > 0),
+    "reward_scaling": ("> 0", lambda v: v > 0),
+    "max_grad_norm": ("> 0", lambda v: v > 0),
+}
+
+
+def _check_ppo_numbers(p: ConfigDict) -> None:
+    """Reject PPO hyperparameters outside their meaningful range, naming the key."""
+    import math
+
+    for key, (text, ok) in _PPO_RANGES.items():
+        v = p.get(key)
+        if v is None:  # absent, or max_grad_norm=None (no clipping)
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"ppo.{key} must be a finite number, got {v!r}")
+        if not ok(v):
+            raise ConfigError(f"ppo.{key} must be {text}, got {v}")
+
+
+def _check_activation(name: str) -> None:
+    from brax.training import networks as brax_networks
+
+    if name not in brax_networks.ACTIVATION:
+        raise ConfigError(
+            f"ppo.network.activation must be one of "
+            f"{', '.join(sorted(brax_networks.ACTIVATION))}; got {name!r}"
+        )
 
 
 def steps_per_update(cfg: ConfigDict) -> int:

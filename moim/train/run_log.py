@@ -29,6 +29,27 @@ _PER_STEP = (
 )
 
 
+def _drop_rows_after(path: Path, step: int) -> None:
+    """A resumed run continues from ``step``: the evaluations a killed or retrained segment
+    logged past it are left out (they are logged again), so ``metrics.jsonl`` reads like the
+    log of an uninterrupted run. Unreadable lines are kept as they are."""
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+
+    def keep(line: str) -> bool:
+        try:
+            return int(json.loads(line).get("steps", 0)) <= step
+        except (ValueError, TypeError, AttributeError):
+            return True
+
+    kept = [line for line in lines if keep(line)]
+    if len(kept) != len(lines):
+        from moim.io import atomic_write
+
+        atomic_write(path, lambda tmp: tmp.write_text("".join(kept)))
+
+
 class RunLogger:
     def __init__(
         self,
@@ -45,6 +66,7 @@ class RunLogger:
         self.reward_names = reward_names
         self._offset = start_step
         self._t0 = time.time()
+        _drop_rows_after(run_dir / "metrics.jsonl", start_step)
         self._jsonl = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115 (closed in close())
         self._tb = SummaryWriter(str(run_dir / "tb"))
         self._bar = tqdm(

@@ -1,9 +1,12 @@
 """Thin orchestration around ``brax.training.agents.ppo.train``.
 
-A run folder holds ``config.json`` (the full config), ``references.json``, ``metrics.jsonl``
-(one line per evaluation), TensorBoard events (``tb/``), orbax checkpoints
-(``checkpoints/<env steps>/``, Brax's PPO format) and the final ``policy.msgpack`` +
-``policy.json``.
+A run folder holds ``config.json`` (the full config), ``references.json`` (per reference: the
+file trained on as it was given, its SHA-256 and the motion it was made from),
+``metrics.jsonl`` (one line per evaluation), TensorBoard events (``tb/``), orbax checkpoints
+(``checkpoints/<env steps>/``, Brax's PPO format), ``wall_times.json`` (the training wall
+time to each checkpoint, summed over resumed calls) and the final ``policy.msgpack`` +
+``policy.json``; ``final.json`` (full-clip evaluation) gives ``train_wall_time_s`` over all
+calls and ``call_wall_time_s`` of the last one.
 
 Training runs in *segments* of ``train.checkpoint_every`` env steps: each segment is one
 ``ppo.train`` call started from the previous segment's checkpoint (parameters and
@@ -20,14 +23,23 @@ segment, so ``--resume`` (which continues from segment ends) does not start from
 
 A resume may lengthen (or shorten) the run with another ``ppo.num_timesteps`` and set another
 ``train.time_limit_s`` (a budget of that call), ``train.final_rollout`` or
-``train.log_every`` (:data:`RESUME_KEYS`); any other change is an error. Lengthening a run
-that ended at a segment end continues exactly as an uninterrupted run of the new length.
+``train.log_every`` (:data:`RESUME_KEYS`); any other change is an error. The resumed run
+continues from its last checkpoint at a segment end of the new plan and so ends exactly as an
+uninterrupted run of the new length. A run whose last segment was shorter (its length was not
+a multiple of the segment length, e.g. any run shorter than ``train.checkpoint_every``) has no
+checkpoint at a segment end of a longer plan there: its last segment is trained again, from the
+segment end before it (step 0 for a run of one segment), and the trainer says so.
+
+Nothing is written before the config, the references and the env they make are checked: a bad
+start leaves no run folder behind.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -38,7 +50,7 @@ import numpy as np
 from ml_collections import ConfigDict
 
 from moim.config import flat_items
-from moim.errors import ConfigError, InputError
+from moim.errors import ConfigError, InputError, UnknownNameError
 from moim.io import write_json
 from moim.motion.reference import ReferenceMotion
 from moim.train.config import steps_per_update, validate
@@ -69,6 +81,23 @@ def completed_checkpoints(run_dir: Path) -> list[Path]:
     return sorted(p for p in root.iterdir() if p.is_dir() and (p / _CKPT_DONE).exists())
 
 
+WALL_TIMES = "wall_times.json"  # {env steps of a checkpoint: training wall time to it [s]}
+
+
+def _read_wall_times(run_dir: Path) -> dict[int, float]:
+    """Training wall time [s] to each checkpoint, summed over the calls that made it (runs
+    from before this file: empty, and a resume counts from 0)."""
+    path = run_dir / WALL_TIMES
+    try:
+        return {int(k): float(v) for k, v in json.loads(path.read_text()).items()}
+    except (OSError, ValueError, TypeError, AttributeError):
+        return {}
+
+
+def _write_wall_times(run_dir: Path, walls: dict[int, float]) -> None:
+    write_json(run_dir / WALL_TIMES, {str(k): round(v, 3) for k, v in sorted(walls.items())})
+
+
 def _checkpoints(run_dir: Path, bounds: Sequence[int]) -> list[Path]:
     """Complete checkpoints at 0 and at the segment bounds of the plan, oldest first (a
     kill mid-segment leaves none for that segment)."""
@@ -95,57 +124,234 @@ RESUME_KEYS = (
 )
 
 
-def _check_extension(saved: ConfigDict, cfg: ConfigDict, run_dir: Path) -> None:
-    """A run resumed with another ppo.num_timesteps keeps its segment ends: each complete
-    checkpoint at a segment end of the old plan must be one of the new plan."""
-    old = {int(b) for b in np.cumsum(segment_plan(saved))}
-    new = {int(b) for b in np.cumsum(segment_plan(cfg))}
-    for ckpt in completed_checkpoints(run_dir):
-        at = int(ckpt.name)
-        if at in old and at not in new:
-            raise ConfigError(
-                f"{run_dir}: cannot resume with ppo.num_timesteps={cfg.ppo.num_timesteps}: "
-                f"the checkpoint at {at} env steps ends a segment of the run but none of the "
-                f"new plan (segment ends every {segment_plan(cfg)[0]} steps); use a multiple "
-                "of train.checkpoint_every"
-            )
+def _resume_note(saved: ConfigDict, cfg: ConfigDict, run_dir: Path) -> str | None:
+    """What a resume with another ppo.num_timesteps does differently from the run so far: the
+    run's last checkpoint at a segment end of its old plan may be no segment end of the new
+    one (its last segment was shorter); the new plan then continues from its own last segment
+    end with a checkpoint, so that it ends as an uninterrupted run of the new length."""
+    old = [int(b) for b in np.cumsum(segment_plan(saved))]
+    new = [int(b) for b in np.cumsum(segment_plan(cfg))]
+    have = {int(c.name) for c in completed_checkpoints(run_dir)}
+    last_old = max((b for b in old if b in have), default=0)
+    start = max((b for b in new if b in have and b <= last_old), default=0)
+    if last_old in new or last_old == 0 or start >= new[-1]:
+        return None  # continues from the run's own last segment end (or only re-saves)
+    per = steps_per_update(cfg)
+    seg = max(1, math.ceil(cfg.train.checkpoint_every / per)) * per
+    return (
+        f"the run's checkpoint at {last_old:,} env steps ends no segment of the plan for "
+        f"ppo.num_timesteps={cfg.ppo.num_timesteps} (segments end at multiples of {seg:,} "
+        f"env steps: train.checkpoint_every rounded up to whole PPO updates of {per:,}, and at "
+        f"{new[-1]:,}); training again from {start:,} env steps so that the run ends as one "
+        f"planned that long"
+    )
 
 
-def _prepare_run_dir(
-    cfg: ConfigDict, run_dir: Path, refs: Sequence[str], resume: bool
-) -> ConfigDict:
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as e:
+        raise InputError(path, f"cannot read: {e.strerror or e}") from None
+    return h.hexdigest()
+
+
+def reference_entries(
+    references: Sequence[ReferenceMotion | str | Path],
+    paths: Sequence[str | Path | None] | None = None,
+) -> list[dict[str, Any]]:
+    """What ``references.json`` records per reference: ``path`` (the reference file as given;
+    None for one made in memory), ``sha256`` (of that file) and ``source`` (the motion the
+    reference was made from)."""
+    if paths is not None and len(paths) != len(references):
+        raise ValueError(f"{len(paths)} reference paths for {len(references)} references")
+    out = []
+    for i, r in enumerate(references):
+        path = paths[i] if paths is not None else None
+        if path is None and not isinstance(r, ReferenceMotion):
+            path = r
+        source = r.source if isinstance(r, ReferenceMotion) else str(r)
+        out.append(
+            {
+                "path": None if path is None else str(path),
+                "sha256": None if path is None else file_sha256(path),
+                "source": source,
+            }
+        )
+    return out
+
+
+def read_reference_entries(path: Path) -> list[dict[str, Any]]:
+    """The entries of a run's ``references.json``; runs made before the file recorded the
+    reference files list only each reference's source (``path``/``sha256`` are then None)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(path, f"not a moim references list ({e})") from None
+    if not isinstance(data, list):
+        raise InputError(path, "not a moim references list (expected a JSON list)")
+    out = []
+    for item in data:
+        if isinstance(item, str):
+            out.append({"path": None, "sha256": None, "source": item})
+        elif isinstance(item, dict) and ("path" in item or "source" in item):
+            out.append({k: item.get(k) for k in ("path", "sha256", "source")})
+        else:
+            raise InputError(path, f"not a moim references list (entry {item!r})")
+    return out
+
+
+def _describe(entry: dict[str, Any]) -> str:
+    return str(entry["path"] or entry["source"])
+
+
+def _check_same_references(
+    refs_path: Path, trained: list[dict[str, Any]], given: list[dict[str, Any]]
+) -> None:
+    """A resume trains on the run's own references: the same file contents (SHA-256) where
+    the run recorded them, else (older runs, references made in memory) the same sources."""
+
+    def same(t: dict[str, Any], g: dict[str, Any]) -> bool:
+        if t.get("sha256") and g.get("sha256"):
+            return t["sha256"] == g["sha256"]
+        return t.get("source") == g.get("source")
+
+    if len(trained) == len(given) and all(map(same, trained, given)):
+        return
+    detail = ""
+    for t, g in zip(trained, given, strict=False):
+        if t.get("sha256") and g.get("sha256") and t["sha256"] != g["sha256"]:
+            if t["path"] == g["path"]:
+                detail = f"; {g['path']} has changed since the run was started"
+            else:
+                detail = f"; {g['path']} has other contents than {t['path']}"
+            break
+    if not any(t.get("sha256") for t in trained):
+        detail += (
+            " (this run recorded only the motions its references were made from: pass the "
+            "reference .npz files made from them)"
+        )
+    raise InputError(
+        refs_path,
+        f"the run was trained on {', '.join(map(_describe, trained))}; resume it with the "
+        f"same references (--reference), not {', '.join(map(_describe, given))}{detail}",
+    )
+
+
+def _check_run_dir(
+    cfg: ConfigDict, run_dir: Path, refs: list[dict[str, Any]], resume: bool
+) -> tuple[Any, str | None]:
+    """Check a new or resumed run folder against ``cfg`` and ``refs`` (references.json
+    entries) without writing anything; return (the write to do once everything is checked,
+    a note on the resume or None)."""
     cfg_path = run_dir / "config.json"
-    if cfg_path.exists():
-        if not resume:
-            raise InputError(
-                run_dir,
-                "run folder already exists; pass --resume to continue it or choose another --out",
-            )
+
+    def write_new() -> None:
+        write_json(cfg_path, json.loads(cfg.to_json()))
+        write_json(run_dir / "references.json", refs)
+
+    if not cfg_path.exists():
+        return write_new, None
+    if not resume:
+        raise InputError(
+            run_dir,
+            "run folder already exists; pass --resume to continue it or choose another --out",
+        )
+    try:
         saved = ConfigDict(json.loads(cfg_path.read_text()))
-        a, b = flat_items(saved), flat_items(cfg)
-        missing = object()
-        changed = [k for k in sorted(a.keys() | b.keys()) if a.get(k, missing) != b.get(k, missing)]
-        fixed = [k for k in changed if k not in RESUME_KEYS]
-        if fixed:
-            raise ConfigError(
-                f"{cfg_path}: --resume continues the run's own config; the one given differs "
-                f"in {', '.join(fixed)} (a resume may change only {', '.join(RESUME_KEYS)})"
-            )
-        refs_path = run_dir / "references.json"
-        trained = json.loads(refs_path.read_text()) if refs_path.exists() else list(refs)
-        if trained != list(refs):
-            raise InputError(
-                refs_path,
-                f"the run was trained on {', '.join(trained)}; resume it with the same "
-                f"references (--reference), not {', '.join(refs)}",
-            )
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(cfg_path, f"not a moim run config ({e})") from None
+    a, b = flat_items(saved), flat_items(cfg)
+    missing = object()
+    changed = [k for k in sorted(a.keys() | b.keys()) if a.get(k, missing) != b.get(k, missing)]
+    fixed = [k for k in changed if k not in RESUME_KEYS]
+    if fixed:
+        raise ConfigError(
+            f"{cfg_path}: --resume continues the run's own config; the one given differs "
+            f"in {', '.join(fixed)} (a resume may change only {', '.join(RESUME_KEYS)})"
+        )
+    refs_path = run_dir / "references.json"
+    if refs_path.exists():
+        _check_same_references(refs_path, read_reference_entries(refs_path), refs)
+
+    def write_changed() -> None:
         if changed:
-            _check_extension(saved, cfg, run_dir)
             write_json(cfg_path, json.loads(cfg.to_json()))
-        return cfg
-    write_json(cfg_path, json.loads(cfg.to_json()))
-    write_json(run_dir / "references.json", list(refs))
-    return cfg
+
+    return write_changed, _resume_note(saved, cfg, run_dir) if changed else None
+
+
+def _check_references(
+    env_cfg: ConfigDict,
+    references: Sequence[ReferenceMotion | str],
+    paths: Sequence[str | None],
+) -> None:
+    """The robot of the config exists and each reference fits it (robot, joints, dt), with
+    errors naming the file given; the env build repeats these checks, naming sources."""
+    from dataclasses import replace
+
+    from moim.envs.reference_bank import check_reference
+    from moim.robots import get_robot
+    from moim.train.tasks import task_of
+
+    try:
+        spec = get_robot(str(env_cfg.robot))
+    except UnknownNameError as e:
+        raise ConfigError(f"env.robot: {e}") from None
+    dt = float(env_cfg.substeps) * float(env_cfg.physics_dt)
+    grasp = task_of(env_cfg) == "grasp"
+    for ref, path in zip(references, paths, strict=True):
+        if not isinstance(ref, ReferenceMotion):
+            continue  # a path: the env loads it and names it
+        if grasp:
+            from moim.grasp.assets import COMPATIBLE_ROBOTS
+
+            if ref.robot not in COMPATIBLE_ROBOTS:
+                raise InputError(
+                    path or ref.source or None,
+                    f"reference is for robot {ref.robot!r}; the grasp env takes "
+                    f"{', '.join(COMPATIBLE_ROBOTS)}",
+                )
+            ref = replace(ref, robot=spec.name)
+        check_reference(ref, spec, dt, resample_dt=bool(env_cfg.reference.resample), path=path)
+
+
+def _check_devices(cfg: ConfigDict) -> None:
+    import jax
+
+    n = jax.local_device_count() * jax.process_count()
+    if int(cfg.ppo.num_envs) % n:
+        raise ConfigError(
+            f"ppo.num_envs={cfg.ppo.num_envs} must be a multiple of the {n} JAX devices "
+            "training spreads over"
+        )
+
+
+def _load_checkpoint(ppo_checkpoint, path: Path):
+    """A checkpoint's parameters; an unreadable one is an InputError naming it."""
+    try:
+        return ppo_checkpoint.load(path)
+    except Exception as e:  # orbax/msgpack errors of a damaged checkpoint
+        raise InputError(path, f"cannot restore the checkpoint ({type(e).__name__}: {e})") from None
+
+
+def _undo_start(run_dir: Path, existed: set[str] | None) -> None:
+    """Remove what a failed fresh start wrote: the folder if it made it (``existed`` None),
+    else the run files it added to the folder that was there."""
+    if existed is None:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        return
+    for name in ("config.json", "references.json", "metrics.jsonl", "tb", "checkpoints"):
+        p = run_dir / name
+        if name in existed or not p.exists():
+            continue
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
 
 
 def train(
@@ -156,11 +362,15 @@ def train(
     resume: bool = False,
     max_segments: int | None = None,
     progress: bool = True,
+    reference_paths: Sequence[str | Path | None] | None = None,
 ) -> TrainResult:
     """Train a PPO policy on ``references``; write everything into ``run_dir``.
 
-    ``max_segments`` stops after that many segments of this call (tests use it to simulate a
-    kill). Call :func:`moim.compat.install` and set XLA flags before (``moim.train.cli`` does).
+    ``reference_paths`` names the file each loaded reference came from (recorded with its
+    SHA-256 in ``references.json``, checked by a resume, named by errors); references given
+    as paths name themselves. ``max_segments`` stops after that many segments of this call
+    (tests use it to simulate a kill). Call :func:`moim.compat.install` and set XLA flags
+    before (``moim.train.cli`` does).
     """
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import train as ppo
@@ -168,24 +378,16 @@ def train(
     from moim.envs.wrappers import wrap_for_training
     from moim.train.tasks import make_env, task_of
 
+    # everything is checked (config, run folder, references, the env they make) before
+    # anything is written
     validate(cfg)
+    _check_devices(cfg)
     run_dir = Path(run_dir).resolve()  # orbax needs absolute checkpoint paths
-    names = [r.source if isinstance(r, ReferenceMotion) else str(r) for r in references]
-    cfg = _prepare_run_dir(cfg, run_dir, names, resume)
+    entries = reference_entries(references, reference_paths)
+    write_run_files, note = _check_run_dir(cfg, run_dir, entries, resume)
     refs = [r if isinstance(r, ReferenceMotion) else str(r) for r in references]
+    _check_references(cfg.env, refs, [e["path"] for e in entries])
     env = make_env(cfg.env, refs)
-    plan = segment_plan(cfg)
-    bounds = [int(b) for b in np.cumsum(plan)]
-    done = _checkpoints(run_dir, bounds)
-    first = sum(int(c.name) > 0 for c in done)  # segments already complete
-    step = bounds[first - 1] if first else 0
-    logger = RunLogger(
-        run_dir,
-        total_steps=bounds[-1],
-        start_step=step,
-        reward_names=env.reward_names,
-        progress=progress,
-    )
     p = cfg.ppo
     factory = network_factory(p.network)
     ckpt_cfg = ppo_checkpoint.network_config(
@@ -194,6 +396,33 @@ def train(
         normalize_observations=p.normalize_observations,
         network_factory=factory,
     )
+    plan = segment_plan(cfg)
+    bounds = [int(b) for b in np.cumsum(plan)]
+    done = _checkpoints(run_dir, bounds)
+    have = {int(c.name): c for c in done}
+    first = max((i + 1 for i, b in enumerate(bounds) if b in have), default=0)  # complete
+    step = bounds[first - 1] if first else 0
+    restore = have.get(step, have.get(0))  # None: Brax's initialisation (0: older runs')
+    restore_params = _load_checkpoint(ppo_checkpoint, restore) if restore else None
+    fresh = not (run_dir / "config.json").exists()
+    existed = {f.name for f in run_dir.iterdir()} if run_dir.is_dir() else None
+    if note:
+        print(f"moim train: {note}")
+    try:
+        write_run_files()
+        logger = RunLogger(
+            run_dir,
+            total_steps=bounds[-1],
+            start_step=step,
+            reward_names=env.reward_names,
+            progress=progress,
+        )
+    except BaseException as e:
+        if fresh:
+            _undo_start(run_dir, existed)
+        if isinstance(e, OSError):
+            raise InputError(e.filename or run_dir, f"cannot write: {e.strerror or e}") from None
+        raise
     k = int(cfg.train.evals_per_segment)
     evals = 1 if k <= 1 else k + 1  # k > 1: Brax adds an evaluation at the segment start
     time_limit = float(cfg.train.get("time_limit_s", 0.0))
@@ -211,11 +440,20 @@ def train(
             raise _TimeLimitReached
 
     stopped = None
+    walls = _read_wall_times(run_dir)
+    base_wall = walls.get(step, 0.0) if step else 0.0  # training wall time up to the restart
     t0 = time.time()
+
+    def record_wall() -> None:
+        walls[step] = base_wall + time.time() - t0
+        _write_wall_times(run_dir, walls)
+
     try:
         for seg in range(first, len(plan)):
             if max_segments is not None and seg - first >= max_segments:
                 break
+            if seg > first:  # from the checkpoint the previous segment saved
+                restore_params = ppo_checkpoint.load(run_dir / "checkpoints" / f"{step:012d}")
             logger.begin_segment(step)
             latest.clear()
             _, params, _ = ppo.train(
@@ -242,7 +480,7 @@ def train(
                 network_factory=factory,
                 seed=int(cfg.train.seed) + seg,
                 # segment 0: Brax initialises from the seed (the same parameters every time)
-                restore_params=ppo_checkpoint.load(done[-1]) if done else None,
+                restore_params=restore_params,
                 log_training_metrics=True,
                 training_metrics_steps=int(cfg.train.log_every),
                 progress_fn=report,
@@ -253,6 +491,7 @@ def train(
             )
             step += plan[seg]
             ppo_checkpoint.save(run_dir / "checkpoints", step, params, ckpt_cfg)
+            record_wall()
             done = _checkpoints(run_dir, bounds)
             logger.end_segment(step)
             del params
@@ -260,6 +499,7 @@ def train(
         step += latest["step"]
         stopped = "time_limit" if step < bounds[-1] else None  # None: it was the last evaluation
         ppo_checkpoint.save(run_dir / "checkpoints", step, latest["params"], ckpt_cfg)
+        record_wall()
         done = [run_dir / "checkpoints" / f"{step:012d}"]
         logger.end_segment(step)
     finally:
@@ -288,7 +528,14 @@ def train(
         stop = {"stopped": stopped} if stopped else {}
         write_json(
             run_dir / "final.json",
-            {"env_steps": step, "train_wall_time_s": wall, **stop, **result.final},
+            {
+                "env_steps": step,
+                # all calls that trained this run's policy (resumes included); this call's
+                "train_wall_time_s": walls.get(step, base_wall + wall),
+                "call_wall_time_s": wall,
+                **stop,
+                **result.final,
+            },
         )
     return result
 

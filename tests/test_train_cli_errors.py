@@ -1,0 +1,208 @@
+"""Bad input to ``moim train``: clear errors before any work, and no run folder left behind."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from moim.cli import main
+from moim.errors import ConfigError
+from moim.paths import SAMPLES_DIR
+from moim.train.config import default_config
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import bad_output_dirs  # noqa: E402
+from test_train import TINY, _reference  # noqa: E402
+
+IMPROVED = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
+
+
+def _train(argv: list[str], capsys) -> tuple[int, str]:
+    rc = main(["train", "--quiet", *argv])
+    return rc, capsys.readouterr().err
+
+
+def _sets(items: list[str]) -> list[str]:
+    return [a for s in items for a in ("--set", s)]
+
+
+def test_unwritable_out_is_refused_before_any_work(tmp_path, capsys):
+    afile, cases = bad_output_dirs(tmp_path)
+    for out, words in cases.items():
+        rc, err = _train(["--out", str(out)], capsys)
+        assert rc == 2 and f"{out}: " in err and words in err, err
+        assert "Traceback" not in err
+    assert afile.read_text() == "x" and sorted(tmp_path.iterdir()) == [afile]
+
+
+def test_config_errors_leave_no_run_folder(tmp_path, capsys):
+    """Errors found while building the env (robot, reference dt) come before anything is
+    written, so a retry with the same --out is not told the run folder exists."""
+    run = tmp_path / "run"
+    rc, err = _train(["--out", str(run), "--set", "env.robot=nosuch"], capsys)
+    assert rc == 2 and "env.robot: unknown robot 'nosuch'" in err
+    assert not run.exists()
+    # the study preset controls at 1/12 s; the improved reference is at 0.02 s: the error
+    # names the file passed (not the motion it was retargeted from)
+    ref = tmp_path / "improved.npz"
+    ref.write_bytes(IMPROVED.read_bytes())
+    rc, err = _train(["--out", str(run), "--config", "study", "--reference", str(ref)], capsys)
+    assert rc == 2 and f"{ref}: reference dt 0.02 s differs" in err
+    assert "h36m17" not in err and not run.exists()
+    run.mkdir()  # a folder that was there stays, empty
+    rc, err = _train(["--out", str(run), "--set", "ppo.learning_rate=-1"], capsys)
+    assert rc == 2 and "ppo.learning_rate must be > 0" in err
+    rc, err = _train(["--out", str(run), "--config", "study", "--reference", str(ref)], capsys)
+    assert rc == 2 and list(run.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "override, words",
+    [
+        ("ppo.learning_rate=-1", "ppo.learning_rate must be > 0"),
+        ("ppo.learning_rate=0", "ppo.learning_rate must be > 0"),
+        ("ppo.discounting=1.5", "ppo.discounting must be in (0, 1]"),
+        ("ppo.gae_lambda=-0.1", "ppo.gae_lambda must be in [0, 1]"),
+        ("ppo.entropy_cost=-1", "ppo.entropy_cost must be >= 0"),
+        ("ppo.clipping_epsilon=0", "ppo.clipping_epsilon must be > 0"),
+        ("ppo.reward_scaling=0", "ppo.reward_scaling must be > 0"),
+        ("ppo.max_grad_norm=-1", "ppo.max_grad_norm must be > 0"),
+        ("ppo.num_envs=0", "ppo.num_envs must be >= 1"),
+        ("ppo.batch_size=-8", "ppo.batch_size must be >= 1"),
+        ("ppo.num_timesteps=0", "ppo.num_timesteps must be >= 1"),
+        ("ppo.network.activation='nosuch'", "ppo.network.activation must be one of"),
+        ("ppo.network.policy_hidden_layer_sizes=[0]", "ppo.network.policy_hidden_layer_sizes"),
+        ("train.log_every=0", "train.log_every must be >= 1"),
+    ],
+)
+def test_invalid_ppo_numbers_name_the_key(override, words):
+    with pytest.raises(ConfigError, match=words.replace("(", r"\(").replace("[", r"\[")):
+        default_config("improved", "cpu", [override])
+
+
+def _fake_run(run: Path, ref_file: Path | None, *, old_format: bool = False) -> None:
+    """A run folder of the TINY config trained to its end (a checkpoint at 2048 that cannot
+    be restored: a resume that passes every check stops there, before training)."""
+    from moim.train.trainer import reference_entries
+
+    cfg = default_config("improved", "cpu", TINY)
+    ckpt = run / "checkpoints" / f"{2048:012d}"
+    ckpt.mkdir(parents=True)
+    (ckpt / "ppo_network_config.json").write_text("{}")
+    (run / "config.json").write_text(cfg.to_json())
+    if old_format:  # references.json of runs made before it recorded the files
+        (run / "references.json").write_text(json.dumps(["<sinusoid>"]))
+    else:
+        entries = reference_entries([str(ref_file)])
+        entries[0]["source"] = "<sinusoid>"
+        (run / "references.json").write_text(json.dumps(entries))
+
+
+def test_resume_compares_the_reference_files_not_their_source(tmp_path, capsys):
+    trained = _reference().save(tmp_path / "trained.npz")
+    # another retargeting of the same motion: same source, other rows
+    other = replace(_reference(40), source="<sinusoid>").save(tmp_path / "other.npz")
+    run = tmp_path / "run"
+    _fake_run(run, trained)
+    entries = json.loads((run / "references.json").read_text())
+    assert entries[0]["path"] == str(trained) and len(entries[0]["sha256"]) == 64
+    rc, err = _train(["--out", str(run), "--resume", "--reference", str(other)], capsys)
+    assert rc == 2 and f"trained on {trained}; resume it with the same references" in err
+    assert f"not {other}" in err
+    # the same contents under another name pass the check (and stop at the checkpoint)
+    copy = tmp_path / "copy.npz"
+    copy.write_bytes(trained.read_bytes())
+    rc, err = _train(["--out", str(run), "--resume", "--reference", str(copy)], capsys)
+    assert rc == 2 and "cannot restore the checkpoint" in err and "trained on" not in err
+    assert json.loads((run / "config.json").read_text())["ppo"]["num_timesteps"] == 2048
+
+
+def test_resume_of_a_run_without_reference_hashes_compares_sources(tmp_path, capsys):
+    run = tmp_path / "run"
+    _fake_run(run, None, old_format=True)
+    same = _reference().save(tmp_path / "same_source.npz")
+    rc, err = _train(["--out", str(run), "--resume", "--reference", str(same)], capsys)
+    assert rc == 2 and "cannot restore the checkpoint" in err  # the check passed
+    elsewhere = replace(_reference(), source="elsewhere.bvh").save(tmp_path / "elsewhere.npz")
+    rc, err = _train(["--out", str(run), "--resume", "--reference", str(elsewhere)], capsys)
+    assert rc == 2 and "trained on <sinusoid>;" in err and f"not {elsewhere}" in err
+    assert "pass the reference .npz files made from them" in err
+
+
+def _fake_checkpoints(run: Path, *steps: int) -> Path:
+    for n in steps:
+        ckpt = run / "checkpoints" / f"{n:012d}"
+        ckpt.mkdir(parents=True)
+        (ckpt / "ppo_network_config.json").write_text("{}")
+    return run
+
+
+def _tiny(steps: int):
+    return default_config("improved", "cpu", [*TINY, f"ppo.num_timesteps={steps}"])
+
+
+def test_a_lengthened_run_restarts_its_short_last_segment(tmp_path):
+    """A run whose last segment was short (here any run shorter than train.checkpoint_every)
+    has no checkpoint at a segment end of a longer plan there: a resume trains again from the
+    last one that is and says so (it was refused, for every longer ppo.num_timesteps)."""
+    from moim.train.trainer import _resume_note
+
+    one_segment = _fake_checkpoints(tmp_path / "a", 512)  # a run of 512 steps
+    for n in (768, 1024, 2048, 1_000_000):
+        note = _resume_note(_tiny(512), _tiny(n), one_segment)
+        assert note and "checkpoint at 512 env steps" in note
+        assert "training again from 0 env steps" in note
+    short_last = _fake_checkpoints(tmp_path / "b", 1024, 1536)  # 1536 = 1024 + 512
+    note = _resume_note(_tiny(1536), _tiny(4096), short_last)
+    assert note and "training again from 1,024 env steps" in note
+    whole = _fake_checkpoints(tmp_path / "c", 1024, 2048)  # ends at a segment end: continues
+    assert _resume_note(_tiny(2048), _tiny(4096), whole) is None
+
+
+def test_help_names_the_command_as_it_was_started():
+    import subprocess
+
+    from moim.paths import REPO_ROOT
+
+    res = subprocess.run(
+        [sys.executable, "-m", "moim.train", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=REPO_ROOT,
+        timeout=120,
+    )
+    assert res.returncode == 0 and res.stdout.startswith("usage: python -m moim.train ")
+    from moim.cli import build_parser
+
+    help_text = build_parser()._subparsers._group_actions[0].choices["train"].format_usage()
+    assert help_text.startswith("usage: moim train ")  # the `moim train` entry point
+
+
+def test_a_start_that_cannot_write_its_run_files_leaves_nothing_of_its_own(tmp_path):
+    from moim.errors import InputError
+    from moim.train.trainer import train
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "tb").write_text("in the way")  # TensorBoard's folder cannot be made
+    with pytest.raises(InputError, match="cannot write"):
+        train(default_config("improved", "cpu", TINY), [_reference()], run, progress=False)
+    assert sorted(p.name for p in run.iterdir()) == ["tb"]  # config.json etc. removed
+
+
+def test_a_resume_drops_the_log_rows_past_its_restart(tmp_path):
+    """Rows a killed or retrained segment logged past the restart step are logged again by
+    the resumed run: they are left out, so metrics.jsonl reads like an uninterrupted run's."""
+    from moim.train.run_log import _drop_rows_after
+
+    log = tmp_path / "metrics.jsonl"
+    rows = [{"steps": 1024}, {"steps": 1536}, {"steps": 2048}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows) + "not json\n")
+    _drop_rows_after(log, 1024)
+    assert log.read_text().splitlines() == [json.dumps({"steps": 1024}), "not json"]
+    _drop_rows_after(tmp_path / "missing.jsonl", 0)  # a fresh run: nothing to do
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.jsonl"]
