@@ -206,3 +206,16 @@ def test_a_resume_drops_the_log_rows_past_its_restart(tmp_path):
     assert log.read_text().splitlines() == [json.dumps({"steps": 1024}), "not json"]
     _drop_rows_after(tmp_path / "missing.jsonl", 0)  # a fresh run: nothing to do
     assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.jsonl"]
+
+
+def test_a_resume_never_shortens_a_run_below_its_last_checkpoint(tmp_path):
+    """Shortening would train anew from an earlier checkpoint and replace the run's policy."""
+    from moim.train.trainer import train
+
+    cfg = _tiny(4096)
+    run = _fake_checkpoints(tmp_path / "run", 1024, 2048, 3072, 4096)
+    (run / "config.json").write_text(cfg.to_json())
+    for n in (1000, 2048, 3840):  # 4000 would round up to 4096 (whole PPO updates of 256)
+        with pytest.raises(ConfigError, match="has trained 4,096 env steps"):
+            train(_tiny(n), [_reference()], run, progress=False, resume=True)
+    assert json.loads((run / "config.json").read_text())["ppo"]["num_timesteps"] == 4096

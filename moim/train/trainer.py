@@ -21,7 +21,8 @@ it the run stops, saves that evaluation's parameters as a checkpoint at its step
 policy, and ``final.json`` says ``"stopped": "time_limit"``. Such a checkpoint lies inside a
 segment, so ``--resume`` (which continues from segment ends) does not start from it.
 
-A resume may lengthen (or shorten) the run with another ``ppo.num_timesteps`` and set another
+A resume may lengthen the run with another ``ppo.num_timesteps`` (never shorten it below its
+last checkpoint: that would replace its policy) and set another
 ``train.time_limit_s`` (a budget of that call), ``train.final_rollout`` or
 ``train.log_every`` (:data:`RESUME_KEYS`); any other change is an error. The resumed run
 continues from its last checkpoint at a segment end of the new plan and so ends exactly as an
@@ -272,6 +273,14 @@ def _check_run_dir(
         raise ConfigError(
             f"{cfg_path}: --resume continues the run's own config; the one given differs "
             f"in {', '.join(fixed)} (a resume may change only {', '.join(RESUME_KEYS)})"
+        )
+    reached = max((int(c.name) for c in completed_checkpoints(run_dir)), default=0)
+    total = int(np.sum(segment_plan(cfg)))
+    if total < reached:
+        raise ConfigError(
+            f"{run_dir}: the run has trained {reached:,} env steps; a resume continues or "
+            f"lengthens it, so ppo.num_timesteps={cfg.ppo.num_timesteps} ({total:,} in whole "
+            f"PPO updates) must be at least that (train a new run for a shorter one)"
         )
     refs_path = run_dir / "references.json"
     if refs_path.exists():
