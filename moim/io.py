@@ -52,6 +52,20 @@ def check_output_file(path: str | Path) -> Path:
     return path
 
 
+def check_not_input(
+    output: str | Path,
+    input_path: str | Path,
+    problem: str = "output is the input file; pass another output (nothing was written)",
+) -> None:
+    """Refuse an output that names the input file (also through links or relative paths)."""
+    try:
+        same = os.path.samefile(output, input_path)
+    except OSError:  # one does not exist
+        same = Path(output).resolve() == Path(input_path).resolve()
+    if same:
+        raise InputError(output, problem)
+
+
 def check_output_dir(path: str | Path) -> Path:
     """Fail before any work when ``path`` cannot be used as an output folder (a file is in the
     way, a parent is a file, no write permission); creates nothing."""

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     warnings.filterwarnings("ignore", message=r"SymbolDatabase\.GetPrototype", category=UserWarning)
     from moim.config import apply_overrides
     from moim.errors import InputError
-    from moim.io import check_output_file
+    from moim.io import check_not_input, check_output_file
     from moim.pose.extract import default_config, extract_video
 
     out = Path(args.output)
@@ -64,8 +64,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(args.overlay, "overlay must be an .mp4 or .avi file")
         check_output_file(args.overlay)
     for o in [out] + ([Path(args.overlay)] if args.overlay else []):
-        if Path(args.video).exists() and o.exists() and o.samefile(args.video):
-            raise InputError(o, "output would overwrite the input video")
+        check_not_input(o, args.video, "output would overwrite the input video")
     overrides = list(args.overrides)
     if args.model_complexity is not None:
         overrides.append(f"pose.model_complexity={args.model_complexity}")

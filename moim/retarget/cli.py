@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from moim.errors import ConfigError, InputError
-    from moim.io import check_output_file
+    from moim.io import check_not_input, check_output_file
     from moim.retarget import make_config, retarget
     from moim.retarget.quality import format_report
     from moim.sources import load_motion
@@ -57,8 +57,7 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix != ".npz":
         raise InputError(out, "output must be an .npz file")
     check_output_file(out)
-    if _same_file(out, Path(args.input)):
-        raise InputError(out, "output is the input file; pass another -o (nothing was written)")
+    check_not_input(out, args.input)
     if args.fps is not None and not args.fps > 0:  # NaN too
         raise ConfigError(f"--fps must be positive, got {args.fps}")
     make_config(args.mode, args.robot, args.overrides)  # --robot and every --set
@@ -78,13 +77,3 @@ def run(args: argparse.Namespace) -> int:
     rate = stats["ik_frames"] / max(stats["ik_seconds"], 1e-9)
     print(f"time {wall:.2f} s ({stats['ik_frames']} IK frames at {rate:.0f} frames/s)")
     return 0
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    """``a`` and ``b`` name the same file (also through links or relative paths)."""
-    import os
-
-    try:
-        return os.path.samefile(a, b)
-    except OSError:  # one does not exist
-        return a.resolve() == b.resolve()
