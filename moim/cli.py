@@ -13,6 +13,7 @@ import sys
 
 from moim import __version__
 from moim.errors import MoimError
+from moim.train.runtime import check_gl_backend
 
 COMMANDS: dict[str, str] = {
     "extract": "moim.pose.cli",
@@ -57,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        check_gl_backend()  # a bad MUJOCO_GL fails inside `import mujoco`, in any command
         return int(args._run(args) or 0)
     except MoimError as e:
         print(f"moim {args.command}: error: {e}", file=sys.stderr)

@@ -91,6 +91,8 @@ def _coerce(key: str, old: Any, new: Any) -> Any:
         return new
     if isinstance(old, int) and isinstance(new, int) and not isinstance(new, bool):
         return new
+    if isinstance(old, int) and isinstance(new, float) and new.is_integer():
+        return int(new)  # 1e6 or 2.5e5 for a step count
     if isinstance(old, float) and isinstance(new, (int, float)) and not isinstance(new, bool):
         return float(new)
     if isinstance(old, (list, tuple)) and isinstance(new, (list, tuple)):

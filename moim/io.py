@@ -22,9 +22,17 @@ from moim.errors import InputError
 def _nearest_existing(path: Path) -> Path:
     """``path`` or its nearest ancestor that exists."""
     p = path.absolute()
-    while not p.exists() and p != p.parent:
+    while not os.path.exists(p) and p != p.parent:  # os.path: a too-long name is no error
         p = p.parent
     return p
+
+
+def _name_max(folder: Path) -> int:
+    """Longest file name [bytes] the file system of ``folder`` takes."""
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return 255
 
 
 def _check_writable_from(path: Path, target: Path) -> None:
@@ -32,6 +40,12 @@ def _check_writable_from(path: Path, target: Path) -> None:
     base = _nearest_existing(target)
     if not base.is_dir():
         raise InputError(path, f"cannot write here: {base} is a file, not a folder")
+    limit = _name_max(base)
+    for part in path.absolute().relative_to(base).parts if path.absolute() != base else ():
+        if len(os.fsencode(part)) > limit:
+            raise InputError(
+                path, f"cannot write here: the name {part[:40]}... is longer than {limit} bytes"
+            )
     try:
         fd, probe = tempfile.mkstemp(prefix=".moim-write-check.", dir=base)
     except OSError as e:
@@ -46,7 +60,7 @@ def check_output_file(path: str | Path) -> Path:
     """Fail before any work when ``path`` cannot be written as a file (a folder is in the way,
     a parent is a file, no write permission); creates nothing."""
     path = Path(path)
-    if path.is_dir():
+    if os.path.isdir(path):
         raise InputError(path, "output is a folder, expected a file name")
     _check_writable_from(path, path.parent)
     return path
@@ -60,17 +74,40 @@ def check_not_input(
     """Refuse an output that names the input file (also through links or relative paths)."""
     try:
         same = os.path.samefile(output, input_path)
-    except OSError:  # one does not exist
-        same = Path(output).resolve() == Path(input_path).resolve()
+    except OSError:  # one does not exist (or is a link loop)
+        same = os.path.realpath(output) == os.path.realpath(input_path)
     if same:
         raise InputError(output, problem)
+
+
+def check_distinct_inputs(paths: list[str | Path], flag: str) -> None:
+    """Refuse a file listed twice (also through links or relative paths): a reference named
+    twice would count double without a word."""
+    seen: list[Path] = []
+    for p in map(Path, paths):
+        for q in seen:
+            try:
+                same = os.path.samefile(p, q)
+            except OSError:  # one does not exist: its reader says so
+                same = p.absolute() == q.absolute()
+            if same:
+                raise InputError(
+                    p, f"listed twice in {flag}" + (f" (also as {q})" if q != p else "")
+                )
+        seen.append(p)
 
 
 def check_output_dir(path: str | Path) -> Path:
     """Fail before any work when ``path`` cannot be used as an output folder (a file is in the
     way, a parent is a file, no write permission); creates nothing."""
     path = Path(path)
-    if path.exists() and not path.is_dir():
+    if os.path.islink(path) and not os.path.exists(path):
+        raise InputError(
+            path,
+            f"output folder is a link to {os.readlink(path)}, which does not exist or loops; "
+            "remove the link or pass another folder",
+        )
+    if os.path.exists(path) and not path.is_dir():
         raise InputError(path, "output folder exists and is a file")
     _check_writable_from(path, path)
     return path
@@ -81,7 +118,10 @@ def atomic_write(path: str | Path, write_fn) -> Path:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+        # the temporary name stays within the file system's name limit for any output name
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.stem[:80]}.", suffix=path.suffix, dir=path.parent
+        )
     except OSError as e:
         raise InputError(path, f"cannot write: {e.strerror or e}") from None
     os.close(fd)

@@ -240,6 +240,9 @@ def test_bad_configs_get_clear_errors():
     assert cfg.obs.kind == "improved"  # apply_overrides does not validate; the env does
     with pytest.raises(ConfigError):
         default_config("study", ["action.num_joints=7"])
+    for bounds in ("[0.9]", "[0.9,1.0,1.1]", "[1.1,0.9]", "[0,1]"):  # [low, high], 0 < low <= high
+        with pytest.raises(ConfigError, match=r"randomize.mass_scale must be \[low, high\]"):
+            default_config("improved", [f"randomize.mass_scale={bounds}"])
 
 
 def test_reference_for_another_robot_is_rejected(tmp_path):
@@ -250,6 +253,21 @@ def test_reference_for_another_robot_is_rejected(tmp_path):
         make_env(default_config("improved"), [str(path)])
     with pytest.raises(InputError, match="robot 'panda'"):
         make_env(default_config("improved"), [ref])
+
+
+def test_reference_past_the_joint_limits_is_rejected(tmp_path):
+    ref = smooth_reference(0.02)
+    q = np.array(ref.qpos)
+    q[7, 2] = 10.0  # joint 3 of the iiwa ends at 2.967 rad
+    ref.qpos = q
+    path = ref.save(tmp_path / "wild.npz")
+    with pytest.raises(
+        InputError, match=r"wild.npz: reference joint \S+ is at 10.000 rad in frame 7"
+    ):
+        make_env(default_config("improved"), [str(path)])
+    q[7, 2] = get_robot("iiwa14").joint_limits[2, 1] + 0.005  # within the tolerance: a rounding
+    ref.qpos = q
+    make_env(default_config("improved"), [ref])
 
 
 def test_reference_dt_must_match_or_be_resampled(tmp_path):

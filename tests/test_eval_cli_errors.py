@@ -81,3 +81,25 @@ def test_unknown_robot_is_refused_with_or_without_rollouts(
     argv = ["--robot", "iiwa14_gripper", "--reference", str(SAMPLE), "--out", str(out)]
     rc, err = _eval([*argv, "--no-video"], monkeypatch, capsys)
     assert rc == 2 and "--robot iiwa14_gripper ignored" in err  # then the dt error above
+
+
+def test_bad_numbers_are_refused_before_any_rollout(tmp_path, monkeypatch, capsys):
+    """nan passes a `<= 0` test; a huge frame is no GL fault; --episodes is checked for every
+    policy (a tracking policy ignores it, but a typo should not pass unseen)."""
+    out = tmp_path / "out"
+    cases = {
+        ("--video-fps", "nan"): "--video-fps must be a positive number, got nan",
+        ("--video-seconds", "nan"): "--video-seconds must be a positive number, got nan",
+        ("--video-seconds", "inf"): "--video-seconds must be a positive number, got inf",
+        ("--video-size", "100000x100000"): "at most 8192 pixels a side",
+        ("--episodes", "-3"): "--episodes must be >= 1, got -3",
+    }
+    for (flag, value), words in cases.items():
+        for how in ([], ["--run", str(GRASP)]):
+            rc, err = _eval([*how, flag, value, "--out", str(out)], monkeypatch, capsys)
+            assert rc == 2 and words in err and "Traceback" not in err, (flag, err)
+    rc, err = _eval(["--rollout", "policy", "--out", str(out)], monkeypatch, capsys)
+    assert rc == 2 and "policy: file does not exist (--rollout takes CONTROLLER=FILE.npz" in err
+    rc, err = _eval(["--rollout", f"={SAMPLE}", "--out", str(out)], monkeypatch, capsys)
+    assert rc == 2 and "names no controller" in err
+    assert not out.exists()

@@ -188,6 +188,29 @@ def test_controllers_at_other_control_rates_are_compared(rollouts, tmp_path, mon
     assert "study_run" in report["comparisons"]
 
 
+def test_a_reused_out_folder_keeps_no_stale_outputs(saved, tmp_path, monkeypatch, capsys):
+    """Plots of a reference no longer evaluated are removed with the earlier evaluation; the
+    user's own files, and rollouts this evaluation reads from the folder, stay."""
+    out = tmp_path / "out"
+    (out / "rollouts" / "policy").mkdir(parents=True)
+    mine = saved["policy"].rename(out / "rollouts" / "policy" / "policy.npz")
+    argv = ["--rollout", f"policy={mine}", "--out", str(out), "--no-video"]
+    assert _main(argv, monkeypatch) == 0
+    (out / "plots" / "old_reference").mkdir()
+    (out / "plots" / "old_reference" / "joints.png").write_bytes(PNG)
+    (out / "notes.txt").write_text("mine")
+    assert _main(argv, monkeypatch) == 0
+    assert "replacing the earlier evaluation" in capsys.readouterr().err
+    assert not (out / "plots" / "old_reference").exists() and (out / "notes.txt").exists()
+    assert mine.exists() and json.loads((out / "metrics.json").read_text())["artifacts"]
+    # a folder without an evaluation's metrics.json is not cleared
+    other = tmp_path / "other"
+    (other / "plots" / "keep").mkdir(parents=True)
+    argv = ["--rollout", f"policy={mine}", "--out", str(other), "--no-video"]
+    assert _main(argv, monkeypatch) == 0
+    assert (other / "plots" / "keep").is_dir()
+
+
 def test_reference_for_another_robot(ref, saved, tmp_path, monkeypatch, capsys):
     ref.robot = "panda"  # module fixture: restore below
     try:

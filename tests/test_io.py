@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from moim.errors import InputError
-from moim.io import atomic_write, check_output_dir, check_output_file, read_npz, save_npz
+from moim.io import (
+    atomic_write,
+    check_distinct_inputs,
+    check_output_dir,
+    check_output_file,
+    read_npz,
+    save_npz,
+)
 
 
 def test_read_npz_names_what_the_file_really_is(tmp_path: Path) -> None:
@@ -91,3 +98,45 @@ def test_output_check_refuses_a_place_nobody_can_write() -> None:
         check_output_file("/proc/moim-out.npz")
     with pytest.raises(InputError, match="cannot create a file in /proc"):
         check_output_dir("/proc/moim-run")
+
+
+def test_names_at_and_past_the_file_system_limit(tmp_path: Path) -> None:
+    """A 255-byte output name is written (its temporary name is shorter); one byte more is
+    refused up front, for files and folders, instead of an OSError after the work."""
+    longest = tmp_path / ("a" * 251 + ".npz")
+    check_output_file(longest)
+    save_npz(longest, {"x": np.zeros(2)})
+    assert read_npz(longest)["x"].shape == (2,)
+    too_long = "b" * 256
+    for check, path in (
+        (check_output_file, tmp_path / (too_long + ".npz")),
+        (check_output_dir, tmp_path / too_long),
+        (check_output_file, tmp_path / too_long / "x.npz"),
+    ):
+        with pytest.raises(InputError, match="is longer than 255 bytes"):
+            check(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [longest.name]
+
+
+def test_a_file_listed_twice_is_refused(tmp_path: Path) -> None:
+    a = tmp_path / "a.npz"
+    a.write_bytes(b"x")
+    (tmp_path / "link.npz").symlink_to(a)
+    check_distinct_inputs([a, tmp_path / "b.npz"], "--reference")  # distinct (one missing)
+    for twice in ([a, a], [a, tmp_path / "link.npz"], [a, tmp_path / "." / "a.npz"]):
+        with pytest.raises(InputError, match="listed twice in --reference"):
+            check_distinct_inputs(twice, "--reference")
+
+
+def test_an_output_folder_that_is_a_broken_link_is_refused(tmp_path: Path) -> None:
+    """Writing below a dangling link or a link loop fails only at the first file (eval: after
+    its rollouts); say so up front."""
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    (tmp_path / "loop_a").symlink_to(tmp_path / "loop_b")
+    (tmp_path / "loop_b").symlink_to(tmp_path / "loop_a")
+    for name in ("dangling", "loop_a"):
+        with pytest.raises(InputError, match="which does not exist or loops"):
+            check_output_dir(tmp_path / name)
+    (tmp_path / "real").mkdir()
+    (tmp_path / "good").symlink_to(tmp_path / "real")
+    check_output_dir(tmp_path / "good")  # a link to a folder is a folder

@@ -43,3 +43,26 @@ def test_osmesa_without_the_library_is_a_clear_error() -> None:
     assert r.returncode == 2
     assert "MUJOCO_GL=osmesa" in r.stderr and "libosmesa6" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_a_bad_mujoco_gl_is_a_clear_error_in_every_command(tmp_path) -> None:
+    """MuJoCo raises from deep inside ``import mujoco`` for a MUJOCO_GL it does not know;
+    every command says so first, before anything is written."""
+    sample = "data/samples/seed/sample_video_h36m17_3d.npz"
+    commands = {
+        "moim retarget": ["-m", "moim.cli", "retarget", sample, "-o", str(tmp_path / "r.npz")],
+        "moim train": ["-m", "moim.train", "--out", str(tmp_path / "run")],
+        "moim eval": ["-m", "moim.eval", "--out", str(tmp_path / "eval"), "--no-video"],
+    }
+    for name, argv in commands.items():
+        r = subprocess.run(
+            [sys.executable, *argv],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "MUJOCO_GL": "bogus", "JAX_PLATFORMS": "cpu"},
+        )
+        assert r.returncode == 2, (name, r.stderr)
+        assert f"{name}: error: MUJOCO_GL='bogus' is no rendering backend" in r.stderr
+        assert "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []

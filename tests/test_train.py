@@ -61,6 +61,10 @@ def test_backend_defaults_and_validation():
         default_config("improved", "cpu", ["ppo.lr=1"])
     with pytest.raises(ConfigError, match="expects int"):
         default_config("improved", "cpu", ["ppo.num_envs=1.5"])
+    # a whole number written as a float is the int (2e6 steps, as the study writes it)
+    assert (
+        default_config("improved", "cpu", ["ppo.num_timesteps=2e6"]).ppo.num_timesteps == 2_000_000
+    )
 
 
 def test_grasp_preset_is_the_grasp_task_with_imitation_ppo():
@@ -209,6 +213,9 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     # training wall time to each checkpoint, summed over the calls (here two)
     walls = json.loads((tmp_path / "part" / "wall_times.json").read_text())
     assert set(walls) == {"1024", "2048"} and 0 < walls["1024"] < walls["2048"]
+    # metrics.jsonl's wall_time_s counts the same way: the resumed row continues the first
+    part_rows = [json.loads(x) for x in part_lines]
+    assert walls["1024"] <= part_rows[1]["wall_time_s"] <= walls["2048"] + 1.0
     assert all("ee_error_m" in x and "joint_pos" in x["reward"] for x in lines)
     assert list((tmp_path / "full" / "tb").iterdir())
     policy, run_cfg = load_policy(tmp_path / "full")

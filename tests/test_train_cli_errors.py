@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -10,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from moim.cli import main
-from moim.errors import ConfigError
+from moim.errors import ConfigError, InputError
 from moim.paths import SAMPLES_DIR
 from moim.train.config import default_config
 
@@ -183,7 +184,6 @@ def test_help_names_the_command_as_it_was_started():
 
 
 def test_a_start_that_cannot_write_its_run_files_leaves_nothing_of_its_own(tmp_path):
-    from moim.errors import InputError
     from moim.train.trainer import train
 
     run = tmp_path / "run"
@@ -219,3 +219,32 @@ def test_a_resume_never_shortens_a_run_below_its_last_checkpoint(tmp_path):
         with pytest.raises(ConfigError, match="has trained 4,096 env steps"):
             train(_tiny(n), [_reference()], run, progress=False, resume=True)
     assert json.loads((run / "config.json").read_text())["ppo"]["num_timesteps"] == 4096
+
+
+def test_copies_beside_the_checkpoints_are_not_checkpoints(tmp_path):
+    """A user's backup copy (``000000004096.bak``) or a stray folder is not read as one."""
+    from moim.train.trainer import completed_checkpoints
+
+    run = _fake_checkpoints(tmp_path / "run", 1024, 2048)
+    for name in ("000000004096.bak", "latest", "٣"):  # the last: a non-ASCII digit
+        shutil.copytree(run / "checkpoints" / f"{2048:012d}", run / "checkpoints" / name)
+    assert [c.name for c in completed_checkpoints(run)] == [f"{1024:012d}", f"{2048:012d}"]
+
+
+def test_a_run_folder_in_use_is_refused(tmp_path):
+    """Two trainings of one run folder at once would both write its checkpoints and log."""
+    import fcntl
+    import os
+
+    from moim.train.trainer import train
+
+    run = _fake_checkpoints(tmp_path / "run", 1024)
+    (run / "config.json").write_text(_tiny(2048).to_json())
+    fd = os.open(run, os.O_RDONLY)  # as a training process holds it
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(InputError, match="another moim train is running in this run folder"):
+            train(_tiny(2048), [_reference()], run, progress=False, resume=True)
+    finally:
+        os.close(fd)
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoints", "config.json"]

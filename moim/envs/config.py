@@ -182,9 +182,15 @@ def validate(cfg: ConfigDict) -> None:
             f"obs.future_frames must be positive frame offsets, got {list(cfg.obs.future_frames)}"
         )
     for key in ("kp_scale", "kv_scale", "mass_scale"):
-        lo, hi = cfg.randomize[key]
-        if not 0 < lo <= hi:
-            raise ConfigError(f"randomize.{key} must be [low, high] with 0 < low <= high")
+        bounds = cfg.randomize[key]
+        try:
+            lo, hi = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            lo = hi = math.nan  # not two numbers: refused below
+        if not 0 < lo <= hi < math.inf:
+            raise ConfigError(
+                f"randomize.{key} must be [low, high] with 0 < low <= high, got {bounds!r}"
+            )
 
 
 def control_dt(cfg: ConfigDict) -> float:

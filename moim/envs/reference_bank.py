@@ -21,6 +21,7 @@ from moim.motion.reference import ReferenceMotion, finite_difference
 from moim.robots.registry import SITE_ROLES, RobotSpec
 
 DT_TOLERANCE = 1e-6  # relative
+LIMIT_TOLERANCE_RAD = 0.01  # joint positions this far past a limit are not a rounding matter
 
 
 @dataclass(frozen=True)
@@ -64,11 +65,14 @@ def check_reference(
     *,
     resample_dt: bool,
     path: str | Path | None = None,
+    dt_remedy: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Check robot, joints and dt of one reference; return (qpos, qvel) at ``dt``.
+    """Check robot, joints, joint limits and dt of one reference; return (qpos, qvel) at ``dt``.
 
     Raises :class:`InputError` naming the file for a reference made for another robot, other
-    joints, or a dt other than the control dt (unless ``resample_dt``).
+    joints, joint positions past the robot's limits, or a dt other than the control dt
+    (unless ``resample_dt``; ``dt_remedy`` replaces the advice of that error, for a caller
+    with its own option).
     """
     where = path if path is not None else (ref.source or "<reference>")
     if ref.robot != spec.name:
@@ -80,17 +84,35 @@ def check_reference(
             where,
             f"reference joints {list(ref.joint_names)} differ from the robot's {list(spec.joints)}",
         )
+    check_joint_limits(ref, spec, where)
     if abs(ref.dt - dt) <= DT_TOLERANCE * dt:
         return np.asarray(ref.qpos), np.asarray(ref.qvel)
     if not resample_dt:
+        remedy = dt_remedy or (
+            "set env.reference.resample=true to resample it, or change env.substeps/env.physics_dt"
+        )
         raise InputError(
             where,
             f"reference dt {ref.dt:.6g} s differs from the env control dt "
-            f"{dt:.6g} s (substeps x physics_dt); set "
-            f"env.reference.resample=true to resample it, or change "
-            f"env.substeps/env.physics_dt",
+            f"{dt:.6g} s (substeps x physics_dt); {remedy}",
         )
     return resample(ref, dt)
+
+
+def check_joint_limits(ref: ReferenceMotion, spec: RobotSpec, where: str | Path) -> None:
+    """A reference past the robot's joint limits (by more than LIMIT_TOLERANCE_RAD) asks for
+    poses no servo reaches: an error naming the joint, the frame and the amount."""
+    q = np.asarray(ref.qpos, dtype=float)
+    lo, hi = np.asarray(spec.joint_limits, dtype=float).T
+    past = np.maximum(q - hi, lo - q)  # > 0 outside [lo, hi]
+    t, j = np.unravel_index(int(np.argmax(past)), past.shape)
+    if past[t, j] > LIMIT_TOLERANCE_RAD:
+        raise InputError(
+            where,
+            f"reference joint {spec.joints[j]} is at {q[t, j]:.3f} rad in frame {t}, "
+            f"{past[t, j]:.3f} rad past its limits [{lo[j]:.3f}, {hi[j]:.3f}] rad, which the "
+            "robot cannot reach (moim retarget keeps every joint within its limits)",
+        )
 
 
 def forward_kinematics(

@@ -21,6 +21,7 @@ placement error, an MP4 of a carried object): :mod:`moim.eval.grasp_report`.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from dataclasses import fields, replace
@@ -36,6 +37,7 @@ help = "evaluate a policy on reference motions against baselines (metrics.json, 
 SAMPLE_REFERENCE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
 POLICY = "policy"
 STUDY_RUN = "study_run"
+MAX_VIDEO_SIDE = 8192  # offscreen framebuffers beyond this fail on common GL drivers
 ROLLOUT_ROBOT = "iiwa14"  # robot of --rollout files when --robot is not given
 
 
@@ -193,27 +195,22 @@ def note_ignored_robot(args: argparse.Namespace, robot: str) -> None:
 
 
 def check_reference_dts(run_path: Path, env_config, refs, paths) -> None:
-    """References at another dt than the control period of the policy at ``run_path`` are
-    an error naming the file and eval's own remedy (``--resample``), unless the env config
-    resamples them."""
+    """The references fit the policy at ``run_path`` (robot, joints, limits, dt), before any
+    env is built; a dt other than its control period names eval's own remedy
+    (``--resample``), unless the env config resamples."""
     try:
-        from moim.envs.reference_bank import DT_TOLERANCE
+        from moim.train.trainer import check_references
     except ModuleNotFoundError:
-        return  # no env stage: building the env says so
+        return  # no training stage: building the env says so
     try:
-        if bool(env_config.reference.get("resample", False)):
-            return
         dt = float(env_config.substeps) * float(env_config.physics_dt)
     except (AttributeError, KeyError, TypeError, ValueError):
         return  # a config this moim cannot read: the env build names the run
-    for ref, path in zip(refs, paths, strict=True):
-        if abs(ref.dt - dt) > DT_TOLERANCE * dt:
-            raise InputError(
-                path,
-                f"reference dt {ref.dt:.6g} s differs from the env control dt {dt:.6g} s "
-                f"(substeps x physics_dt) of the policy {run_path}; pass --resample to "
-                f"resample it (cubic spline), or use a reference made at dt {dt:.6g} s",
-            )
+    remedy = (
+        f"the policy {run_path} runs at that dt; pass --resample to resample the reference "
+        f"(cubic spline), or use a reference made at dt {dt:.6g} s"
+    )
+    check_references(env_config, refs, paths, dt_remedy=remedy)
 
 
 def load_reference(path: Path, robot: str | None):
@@ -305,6 +302,12 @@ def rollouts_from_files(args) -> tuple[dict, dict, dict]:
         if not sep:
             name, file = POLICY, item
         path = Path(file)
+        if sep and not name.strip():
+            raise InputError(path, f"--rollout {item!r} names no controller (CONTROLLER=FILE.npz)")
+        if not sep and not path.exists():
+            raise InputError(
+                path, "file does not exist (--rollout takes CONTROLLER=FILE.npz or FILE.npz)"
+            )
         r = Rollout.load(path)
         ref_name = r.meta.get("reference_name") or Path(str(r.meta.get("reference", path))).stem
         controllers.setdefault(name, {})
@@ -385,6 +388,29 @@ def make_videos(args, rollouts: dict, refs: dict, out: Path, spec) -> dict[str, 
     return {"status": "written", "videos": done}
 
 
+EVAL_OUTPUTS = ("metrics.json", "plots", "videos", "rollouts")  # what an evaluation writes
+
+
+def clear_earlier_evaluation(out: Path, keep: tuple[str, ...] = ()) -> None:
+    """An ``--out`` folder reused for another evaluation would keep the plots, videos and
+    rollouts of references no longer evaluated beside the new ones: remove what an earlier
+    evaluation wrote there (only where its metrics.json marks it as one; other files stay;
+    ``keep``: names not to remove, e.g. rollouts this evaluation reads)."""
+    import shutil
+
+    if not (out / "metrics.json").is_file():
+        return
+    print(f"moim eval: replacing the earlier evaluation in {out}", file=sys.stderr)
+    for name in EVAL_OUTPUTS:
+        p = out / name
+        if name in keep or not os.path.lexists(p):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
 def check_video_args(args: argparse.Namespace) -> None:
     """Reject bad video options before anything runs or is written."""
     try:
@@ -393,8 +419,16 @@ def check_video_args(args: argparse.Namespace) -> None:
         w = h = 0
     if w < 16 or h < 16:
         raise ConfigError(f"--video-size must look like 640x480, got {args.video_size!r}")
-    if args.video_fps <= 0 or (args.video_seconds is not None and args.video_seconds <= 0):
-        raise ConfigError("--video-fps and --video-seconds must be positive")
+    if w > MAX_VIDEO_SIDE or h > MAX_VIDEO_SIDE:
+        raise ConfigError(
+            f"--video-size {args.video_size} is larger than offscreen rendering allows "
+            f"(at most {MAX_VIDEO_SIDE} pixels a side)"
+        )
+    for flag, value in (("--video-fps", args.video_fps), ("--video-seconds", args.video_seconds)):
+        if value is not None and not 0 < value < math.inf:  # nan fails this too
+            raise ConfigError(f"{flag} must be a positive number, got {value}")
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     if args.source_video is not None:
         if not args.source_video.is_file():
             raise InputError(args.source_video, "source video does not exist")
@@ -455,11 +489,12 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
     from moim import __version__
     from moim.eval.report import build_report
-    from moim.io import check_output_dir, write_json
+    from moim.io import check_distinct_inputs, check_output_dir, write_json
     from moim.paths import RUNS_DIR
     from moim.robots import get_robot
 
     thresholds = parse_thresholds(args.set)
+    check_distinct_inputs(args.reference or [], "--reference")
     check_video_args(args)
     check_robot_arg(args)
     run_path = None if args.rollout else (args.run if args.run is not None else default_policy())
@@ -498,6 +533,7 @@ def run(args: argparse.Namespace) -> int:
         "deterministic": True,
     }
     report = build_report(controllers, policy, thresholds, spec.joints, meta, spec.link_bodies)
+    clear_earlier_evaluation(out, keep=("rollouts",) if args.rollout else ())
     if not args.rollout:  # keep what was run, to re-evaluate with --rollout
         for c, per in controllers.items():
             for ref, r in per.items():
@@ -535,6 +571,9 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:
+        from moim.train.runtime import check_gl_backend
+
+        check_gl_backend()  # a bad MUJOCO_GL fails inside `import mujoco`
         return run(args)
     except MoimError as e:
         print(f"moim eval: error: {e}", file=sys.stderr)

@@ -21,8 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from moim.errors import InputError
-
 GOALS = {"success_rate_min": 0.9, "carry_ee_error_max_m": 0.02}
 
 
@@ -49,7 +47,7 @@ def run_references(run_path: Path, given: list[Path] | None) -> list[Path]:
 def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
     from moim import __version__
     from moim.config import apply_overrides
-    from moim.eval.cli import check_reference_dts, note_ignored_robot
+    from moim.eval.cli import check_reference_dts, clear_earlier_evaluation, note_ignored_robot
     from moim.eval.render import RenderUnavailable, VideoConfig
     from moim.grasp.evaluate import EVAL_SEED, evaluate, make_eval_env, summary_line
     from moim.grasp.render import object_params, render_episode
@@ -58,8 +56,6 @@ def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
     from moim.sources.study_reference import load_any_reference
     from moim.train.policy_io import load_policy
 
-    if args.episodes < 1:
-        raise InputError(run_path, f"--episodes must be >= 1, got {args.episodes}")
     out = check_output_dir(args.out or RUNS_DIR / "eval" / run_path.name)  # before any work
     policy_fn, config = load_policy(run_path)
     note_ignored_robot(args, str(config.env.robot))
@@ -109,6 +105,7 @@ def run_grasp(args: argparse.Namespace, run_path: Path) -> int:
         "goals": goals,
         "summary": lines,
     }
+    clear_earlier_evaluation(out)
     write_json(out / "metrics.json", report)
     video: dict[str, Any] = {"status": "skipped", "reason": "--no-video"}
     if args.video and rollout is not None:

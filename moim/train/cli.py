@@ -119,11 +119,12 @@ def _preset_of(cfg) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from moim.io import check_output_dir
+    from moim.io import check_distinct_inputs, check_output_dir
     from moim.train.runtime import configure, enable_compile_cache
 
     if args.out is not None:
         check_output_dir(args.out)  # before any work
+    check_distinct_inputs(args.reference or [], "--reference")
     backend = configure(args.backend)  # before JAX initialises
     import jax
 

@@ -58,14 +58,17 @@ class RunLogger:
         start_step: int,
         reward_names: tuple[str, ...],
         progress: bool = True,
+        wall_offset_s: float = 0.0,
     ):
+        """``wall_offset_s``: training wall time before this call (a resume), so that
+        ``wall_time_s`` in metrics.jsonl counts over the whole run as wall_times.json does."""
         from tensorboardX import SummaryWriter
         from tqdm import tqdm
 
         self.run_dir = run_dir
         self.reward_names = reward_names
         self._offset = start_step
-        self._t0 = time.time()
+        self._t0 = time.time() - wall_offset_s
         _drop_rows_after(run_dir / "metrics.jsonl", start_step)
         self._jsonl = open(run_dir / "metrics.jsonl", "a")  # noqa: SIM115 (closed in close())
         self._tb = SummaryWriter(str(run_dir / "tb"))

@@ -57,16 +57,42 @@ def configure(backend: str = "auto") -> str:
     return chosen
 
 
+# MUJOCO_GL values ``import mujoco`` accepts on Linux (others make it raise RuntimeError)
+GL_BACKENDS = (
+    "egl",
+    "osmesa",
+    "glfw",
+    "glx",
+    "disable",
+    "disabled",
+    "off",
+    "false",
+    "0",
+    "enable",
+    "enabled",
+    "on",
+    "true",
+    "1",
+    "",
+)
+
+
 def check_gl_backend() -> None:
-    """``MUJOCO_GL=osmesa`` without the OSMesa library makes ``import mujoco`` itself fail deep
-    inside PyOpenGL; say so plainly instead."""
-    if os.environ.get("MUJOCO_GL", "").lower() != "osmesa" or "mujoco" in sys.modules:
-        return
+    """A ``MUJOCO_GL`` that MuJoCo rejects, or ``osmesa`` without the OSMesa library, makes
+    ``import mujoco`` itself fail deep inside MuJoCo or PyOpenGL; say so plainly instead."""
+    value = os.environ.get("MUJOCO_GL", "").lower().strip()
+    if "mujoco" in sys.modules:
+        return  # imported already: the value was accepted
+    from moim.errors import ConfigError
+
+    if sys.platform.startswith("linux") and value not in GL_BACKENDS:
+        raise ConfigError(
+            f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is no rendering backend MuJoCo knows; "
+            "use MUJOCO_GL=egl (GPU or Mesa, headless), osmesa (software) or glfw (a display)"
+        )
     import ctypes.util
 
-    if ctypes.util.find_library("OSMesa") is None:
-        from moim.errors import ConfigError
-
+    if value == "osmesa" and ctypes.util.find_library("OSMesa") is None:
         raise ConfigError(
             "MUJOCO_GL=osmesa but the OSMesa library is not installed (Debian/Ubuntu: "
             "libosmesa6); install it, or use MUJOCO_GL=egl (libegl1 libegl-mesa0 libgl1)"

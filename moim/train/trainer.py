@@ -37,12 +37,15 @@ start leaves no run folder behind.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import math
+import os
 import shutil
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,11 +78,16 @@ class _TimeLimitReached(Exception):
 
 
 def completed_checkpoints(run_dir: Path) -> list[Path]:
-    """Complete checkpoint folders of a run, oldest first."""
+    """Complete checkpoint folders of a run, oldest first (folders named by their env steps
+    alone; a copy such as ``000000004096.bak`` is not one)."""
     root = run_dir / "checkpoints"
     if not root.exists():
         return []
-    return sorted(p for p in root.iterdir() if p.is_dir() and (p / _CKPT_DONE).exists())
+    return sorted(
+        p
+        for p in root.iterdir()
+        if p.name.isascii() and p.name.isdigit() and p.is_dir() and (p / _CKPT_DONE).exists()
+    )
 
 
 WALL_TIMES = "wall_times.json"  # {env steps of a checkpoint: training wall time to it [s]}
@@ -293,13 +301,15 @@ def _check_run_dir(
     return write_changed, _resume_note(saved, cfg, run_dir) if changed else None
 
 
-def _check_references(
+def check_references(
     env_cfg: ConfigDict,
     references: Sequence[ReferenceMotion | str],
-    paths: Sequence[str | None],
+    paths: Sequence[str | Path | None],
+    dt_remedy: str | None = None,
 ) -> None:
-    """The robot of the config exists and each reference fits it (robot, joints, dt), with
-    errors naming the file given; the env build repeats these checks, naming sources."""
+    """The robot of the config exists and each reference fits it (robot, joints, joint
+    limits, dt), with errors naming the file given (``dt_remedy``: the advice for another
+    dt); the env build repeats these checks, naming sources."""
     from dataclasses import replace
 
     from moim.envs.reference_bank import check_reference
@@ -325,7 +335,8 @@ def _check_references(
                     f"{', '.join(COMPATIBLE_ROBOTS)}",
                 )
             ref = replace(ref, robot=spec.name)
-        check_reference(ref, spec, dt, resample_dt=bool(env_cfg.reference.resample), path=path)
+        resample = bool(env_cfg.reference.resample)
+        check_reference(ref, spec, dt, resample_dt=resample, path=path, dt_remedy=dt_remedy)
 
 
 def _check_devices(cfg: ConfigDict) -> None:
@@ -344,7 +355,11 @@ def _load_checkpoint(ppo_checkpoint, path: Path):
     try:
         return ppo_checkpoint.load(path)
     except Exception as e:  # orbax/msgpack errors of a damaged checkpoint
-        raise InputError(path, f"cannot restore the checkpoint ({type(e).__name__}: {e})") from None
+        raise InputError(
+            path,
+            f"cannot restore the checkpoint ({type(e).__name__}: {e}); remove this folder "
+            "to resume from the checkpoint before it",
+        ) from None
 
 
 def _undo_start(run_dir: Path, existed: set[str] | None) -> None:
@@ -363,6 +378,29 @@ def _undo_start(run_dir: Path, existed: set[str] | None) -> None:
             p.unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def _run_folder_lock(run_dir: Path) -> Iterator[None]:
+    """Hold an exclusive lock on an existing run folder (flock on the folder itself, so no
+    file is added) while this process trains in it: a second ``moim train --resume`` of the
+    same run is refused instead of both writing its checkpoints and log."""
+    if not run_dir.is_dir():
+        yield  # a fresh run into a new folder: the "already exists" check guards it
+        return
+    fd = os.open(run_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(
+                run_dir,
+                "another moim train is running in this run folder; wait for it to end "
+                "(or stop it), then pass --resume",
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def train(
     cfg: ConfigDict,
     references: Sequence[ReferenceMotion | str | Path],
@@ -379,8 +417,31 @@ def train(
     SHA-256 in ``references.json``, checked by a resume, named by errors); references given
     as paths name themselves. ``max_segments`` stops after that many segments of this call
     (tests use it to simulate a kill). Call :func:`moim.compat.install` and set XLA flags
-    before (``moim.train.cli`` does).
+    before (``moim.train.cli`` does). A run folder another process trains in is refused.
     """
+    run_dir = Path(run_dir).resolve()  # orbax needs absolute checkpoint paths
+    with _run_folder_lock(run_dir):
+        return _train(
+            cfg,
+            references,
+            run_dir,
+            resume=resume,
+            max_segments=max_segments,
+            progress=progress,
+            reference_paths=reference_paths,
+        )
+
+
+def _train(
+    cfg: ConfigDict,
+    references: Sequence[ReferenceMotion | str | Path],
+    run_dir: Path,
+    *,
+    resume: bool,
+    max_segments: int | None,
+    progress: bool,
+    reference_paths: Sequence[str | Path | None] | None,
+) -> TrainResult:
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import train as ppo
 
@@ -391,11 +452,10 @@ def train(
     # anything is written
     validate(cfg)
     _check_devices(cfg)
-    run_dir = Path(run_dir).resolve()  # orbax needs absolute checkpoint paths
     entries = reference_entries(references, reference_paths)
     write_run_files, note = _check_run_dir(cfg, run_dir, entries, resume)
     refs = [r if isinstance(r, ReferenceMotion) else str(r) for r in references]
-    _check_references(cfg.env, refs, [e["path"] for e in entries])
+    check_references(cfg.env, refs, [e["path"] for e in entries])
     env = make_env(cfg.env, refs)
     p = cfg.ppo
     factory = network_factory(p.network)
@@ -417,6 +477,8 @@ def train(
     existed = {f.name for f in run_dir.iterdir()} if run_dir.is_dir() else None
     if note:
         print(f"moim train: {note}")
+    walls = _read_wall_times(run_dir)
+    base_wall = walls.get(step, 0.0) if step else 0.0  # training wall time up to the restart
     try:
         write_run_files()
         logger = RunLogger(
@@ -425,6 +487,7 @@ def train(
             start_step=step,
             reward_names=env.reward_names,
             progress=progress,
+            wall_offset_s=base_wall,
         )
     except BaseException as e:
         if fresh:
@@ -449,8 +512,6 @@ def train(
             raise _TimeLimitReached
 
     stopped = None
-    walls = _read_wall_times(run_dir)
-    base_wall = walls.get(step, 0.0) if step else 0.0  # training wall time up to the restart
     t0 = time.time()
 
     def record_wall() -> None:
