@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+from typing import NoReturn
 
 from moim import __version__
 from moim.errors import MoimError
@@ -68,5 +70,22 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def exit_with(rc: int) -> NoReturn:
+    """Exit a command process with ``rc``. After Ctrl-C (130) exit at once, without the
+    interpreter's teardown: an interrupt during an XLA compile leaves native threads that can
+    crash that teardown (a segfault, rc 139, after "interrupted"). Every output is written
+    atomically and training saves whole checkpoints only, so nothing is left half-written."""
+    if rc == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(rc)
+
+
+def entry() -> NoReturn:
+    """The ``moim`` console script."""
+    exit_with(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -66,3 +66,25 @@ def test_a_bad_mujoco_gl_is_a_clear_error_in_every_command(tmp_path) -> None:
         assert f"{name}: error: MUJOCO_GL='bogus' is no rendering backend" in r.stderr
         assert "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_exits_130_with_one_line(tmp_path) -> None:
+    """Ctrl-C during the first compile: "interrupted", rc 130, no traceback (and no crash of
+    the interpreter's teardown, which native XLA threads could cause: rc 139)."""
+    import signal
+    import time
+
+    argv = ["-m", "moim.eval", "--out", str(tmp_path / "e"), "--no-video"]
+    p = subprocess.Popen(
+        [sys.executable, *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "JAX_PLATFORMS": "cpu", "MOIM_JAX_CACHE": str(tmp_path / "c")},
+    )
+    time.sleep(8)  # imports done, compiling the rollout (a cold cache: ~20 s)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert err.strip().endswith("moim eval: interrupted") and "Traceback" not in err
+    assert not (tmp_path / "e").exists()

@@ -1,7 +1,6 @@
 """``python -m moim.eval``: see :mod:`moim.eval.cli`."""
 
-import sys
-
+from moim.cli import exit_with
 from moim.eval.cli import main
 
-sys.exit(main())
+exit_with(main())

@@ -578,3 +578,6 @@ def main(argv: list[str] | None = None) -> int:
     except MoimError as e:
         print(f"moim eval: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("moim eval: interrupted", file=sys.stderr)
+        return 130

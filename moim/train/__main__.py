@@ -2,7 +2,7 @@
 
 import sys
 
-from moim.cli import main
+from moim.cli import exit_with, main
 
 if __name__ == "__main__":
-    sys.exit(main(["train", *sys.argv[1:]]))
+    exit_with(main(["train", *sys.argv[1:]]))
