@@ -8,6 +8,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from moim.cli import main
@@ -248,3 +249,27 @@ def test_a_run_folder_in_use_is_refused(tmp_path):
     finally:
         os.close(fd)
     assert sorted(p.name for p in run.iterdir()) == ["checkpoints", "config.json"]
+
+
+def test_a_grasp_reference_with_nowhere_for_the_object_names_the_file(tmp_path):
+    """No hand channel and no frame reaching forward: the error (raised by the checks
+    ``moim train`` runs before anything) names the file passed, not the motion's source."""
+    from moim.robots import get_robot
+    from moim.robots.kinematics import Kinematics
+    from moim.sources.study_reference import load_any_reference
+    from moim.train.trainer import check_references
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_envs import smooth_reference
+
+    ref = smooth_reference(0.02, frames=60)
+    q = np.array(ref.qpos)
+    q[:, 3] = 0.0  # a straight arm swaying upright: never 0.3 m in front of the base
+    ref.qpos, ref.site_pos = q, Kinematics(get_robot("iiwa14")).sites(q)
+    ref.source = "some_capture.bvh"
+    path = ref.save(tmp_path / "upright.npz")
+    cfg = default_config("grasp", "cpu")
+    with pytest.raises(InputError) as e:
+        check_references(cfg.env, [load_any_reference(path)], [path])
+    assert str(e.value).startswith(f"{path}: no frame puts the grasp site >= 0.3 m in front")
+    assert "some_capture" not in str(e.value)

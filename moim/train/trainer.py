@@ -335,6 +335,12 @@ def check_references(
                     f"{', '.join(COMPATIBLE_ROBOTS)}",
                 )
             ref = replace(ref, robot=spec.name)
+            from moim.grasp.scene import grasp_frames
+
+            try:  # where the object goes; the env build would name the motion's source
+                grasp_frames(ref, min_reach_x=float(env_cfg.reference.min_reach_x))
+            except InputError as e:
+                raise InputError(path or ref.source or None, e.problem) from None
         resample = bool(env_cfg.reference.resample)
         check_reference(ref, spec, dt, resample_dt=resample, path=path, dt_remedy=dt_remedy)
 
