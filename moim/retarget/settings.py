@@ -10,6 +10,8 @@ file (key ``settings``). :func:`make_config` builds and :func:`validate` checks 
 
 from __future__ import annotations
 
+import functools
+
 from ml_collections import ConfigDict
 
 from moim.errors import UnknownNameError
@@ -174,6 +176,15 @@ def supported_robots() -> list[str]:
     return [n for n in available_robots() if _arm_only_dofs(n) is None]
 
 
+@functools.lru_cache(maxsize=8)
+def _robot_model(name: str):
+    """The robot's ``robot`` MJCF compiled once per process, for the read-only checks here
+    (the robot check and the IK target-frame check both need it)."""
+    from moim.robots import get_robot
+
+    return get_robot(name).load_model("robot")
+
+
 def _arm_only_dofs(name: str) -> str | None:
     """Why robot ``name`` cannot be retargeted onto, or None when it can."""
     from moim.robots import get_robot
@@ -181,7 +192,7 @@ def _arm_only_dofs(name: str) -> str | None:
     spec = get_robot(name)
     if spec.num_joints != ARM_JOINTS:
         return f"it has {spec.num_joints} joints, retargeting drives {ARM_JOINTS}"
-    nq = spec.load_model("robot").nq
+    nq = _robot_model(name).nq
     if nq != spec.num_joints:
         return (
             f"its MJCF has {nq} joint coordinates for its {spec.num_joints} arm joints "
@@ -296,7 +307,7 @@ def validate(cfg: ConfigDict) -> None:
             lambda v: _is_int(v) and 1 <= v <= spec.num_joints,
             f"an integer in 1..{spec.num_joints}",
         )
-        model = spec.load_model("robot")
+        model = _robot_model(spec.name)
         frame, kind = cfg.ik.target_frame, cfg.ik.target_frame_type
         try:
             model.body(frame) if kind == "body" else model.site(frame)
