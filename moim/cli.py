@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 from typing import NoReturn
 
 from moim import __version__
@@ -59,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 0
+    catch_lost_interrupts()
     try:
         check_gl_backend()  # a bad MUJOCO_GL fails inside `import mujoco`, in any command
         return int(args._run(args) or 0)
@@ -66,8 +69,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"moim {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"moim {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return interrupted(f"moim {args.command}")
+
+
+def _resend_lost_interrupt(unraisable) -> None:
+    """``sys.unraisablehook``: a Ctrl-C that lands in a callback Python cannot raise from
+    (e.g. JAX's gc callback) would be dropped with an "Exception ignored" traceback; send it
+    again a moment later instead, so that it stops the command."""
+    if issubclass(unraisable.exc_type, KeyboardInterrupt):
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+        return
+    sys.__unraisablehook__(unraisable)
+
+
+def catch_lost_interrupts() -> None:
+    sys.unraisablehook = _resend_lost_interrupt
+
+
+def interrupted(prog: str) -> int:
+    """After the first Ctrl-C: say so, ignore further ones while exiting, return 130."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print(f"{prog}: interrupted", file=sys.stderr)
+    return 130
 
 
 def exit_with(rc: int) -> NoReturn:

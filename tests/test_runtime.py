@@ -83,8 +83,37 @@ def test_ctrl_c_exits_130_with_one_line(tmp_path) -> None:
         env={**os.environ, "JAX_PLATFORMS": "cpu", "MOIM_JAX_CACHE": str(tmp_path / "c")},
     )
     time.sleep(8)  # imports done, compiling the rollout (a cold cache: ~20 s)
-    p.send_signal(signal.SIGINT)
+    # Ctrl-C until it ends, as a user would (one that lands in JAX's gc callback is sent
+    # again by moim rather than dropped); the ones after the first must not turn the exit
+    # into a traceback
+    for _ in range(60):
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout=1)
+            break
+        except subprocess.TimeoutExpired:
+            continue
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert err.strip().endswith("moim eval: interrupted") and "Traceback" not in err
     assert not (tmp_path / "e").exists()
+
+
+def test_a_ctrl_c_python_cannot_raise_is_sent_again() -> None:
+    """A KeyboardInterrupt in a destructor or gc callback is "unraisable": Python prints it
+    and drops it. moim's hook sends SIGINT again so the command still stops."""
+    r = _python(
+        "import gc, time\n"
+        "from moim.cli import catch_lost_interrupts\n"
+        "catch_lost_interrupts()\n"
+        "class C:\n"
+        "    def __del__(self):\n"
+        "        raise KeyboardInterrupt\n"
+        "c = C(); del c\n"
+        "try:\n"
+        "    time.sleep(5)\n"
+        "    print('not stopped')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('stopped')\n"
+    )
+    assert r.stdout.strip() == "stopped" and "Exception ignored" not in r.stderr, r.stderr

@@ -570,6 +570,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_arguments(parser)
     args = parser.parse_args(argv)
+    from moim.cli import catch_lost_interrupts
+
+    catch_lost_interrupts()
     try:
         from moim.train.runtime import check_gl_backend
 
@@ -579,5 +582,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"moim eval: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("moim eval: interrupted", file=sys.stderr)
-        return 130
+        from moim.cli import interrupted
+
+        return interrupted("moim eval")
