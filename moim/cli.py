@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from typing import NoReturn
 
 from moim import __version__
@@ -61,36 +62,45 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 0
+    return run_command(f"moim {args.command}", args._run, args)
+
+
+def run_command(prog: str, run: Callable[[argparse.Namespace], int | None], args) -> int:
+    """Run one command the way every moim entry point does: a bad MUJOCO_GL (which fails
+    inside ``import mujoco``) checked first, a MoimError printed as one line (rc 2), Ctrl-C
+    as "interrupted" (rc 130; see :func:`exit_with`)."""
     catch_lost_interrupts()
     try:
-        check_gl_backend()  # a bad MUJOCO_GL fails inside `import mujoco`, in any command
-        return int(args._run(args) or 0)
+        check_gl_backend()
+        return int(run(args) or 0)
     except MoimError as e:
-        print(f"moim {args.command}: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        return interrupted(f"moim {args.command}")
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # further Ctrl-Cs while exiting
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+_next_unraisablehook = sys.__unraisablehook__
 
 
 def _resend_lost_interrupt(unraisable) -> None:
     """``sys.unraisablehook``: a Ctrl-C that lands in a callback Python cannot raise from
     (e.g. JAX's gc callback) would be dropped with an "Exception ignored" traceback; send it
-    again a moment later instead, so that it stops the command."""
+    again a moment later instead, so that it stops the command. Anything else goes to the
+    hook that was there before."""
     if issubclass(unraisable.exc_type, KeyboardInterrupt):
         threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
         return
-    sys.__unraisablehook__(unraisable)
+    _next_unraisablehook(unraisable)
 
 
 def catch_lost_interrupts() -> None:
-    sys.unraisablehook = _resend_lost_interrupt
-
-
-def interrupted(prog: str) -> int:
-    """After the first Ctrl-C: say so, ignore further ones while exiting, return 130."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    print(f"{prog}: interrupted", file=sys.stderr)
-    return 130
+    global _next_unraisablehook
+    if sys.unraisablehook is not _resend_lost_interrupt:
+        _next_unraisablehook = sys.unraisablehook
+        sys.unraisablehook = _resend_lost_interrupt
 
 
 def exit_with(rc: int) -> NoReturn:

@@ -72,12 +72,17 @@ def check_not_input(
     problem: str = "output is the input file; pass another output (nothing was written)",
 ) -> None:
     """Refuse an output that names the input file (also through links or relative paths)."""
-    try:
-        same = os.path.samefile(output, input_path)
-    except OSError:  # one does not exist (or is a link loop)
-        same = os.path.realpath(output) == os.path.realpath(input_path)
-    if same:
+    if _same_file(output, input_path):
         raise InputError(output, problem)
+
+
+def _same_file(a: str | Path, b: str | Path) -> bool:
+    """``a`` and ``b`` name one file (also through links or relative paths); where one does
+    not exist (or is a link loop), whether their resolved paths agree."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
 
 
 def check_distinct_inputs(paths: list[str | Path], flag: str) -> None:
@@ -86,11 +91,7 @@ def check_distinct_inputs(paths: list[str | Path], flag: str) -> None:
     seen: list[Path] = []
     for p in map(Path, paths):
         for q in seen:
-            try:
-                same = os.path.samefile(p, q)
-            except OSError:  # one does not exist: its reader says so
-                same = p.absolute() == q.absolute()
-            if same:
+            if _same_file(p, q):
                 raise InputError(
                     p, f"listed twice in {flag}" + (f" (also as {q})" if q != p else "")
                 )

@@ -29,7 +29,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from moim.errors import ConfigError, InputError, MoimError, UnknownNameError
+from moim.errors import ConfigError, InputError, UnknownNameError
 from moim.paths import SAMPLES_DIR
 
 help = "evaluate a policy on reference motions against baselines (metrics.json, plots, video)"
@@ -427,8 +427,6 @@ def check_video_args(args: argparse.Namespace) -> None:
     for flag, value in (("--video-fps", args.video_fps), ("--video-seconds", args.video_seconds)):
         if value is not None and not 0 < value < math.inf:  # nan fails this too
             raise ConfigError(f"{flag} must be a positive number, got {value}")
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     if args.source_video is not None:
         if not args.source_video.is_file():
             raise InputError(args.source_video, "source video does not exist")
@@ -495,6 +493,8 @@ def run(args: argparse.Namespace) -> int:
 
     thresholds = parse_thresholds(args.set)
     check_distinct_inputs(args.reference or [], "--reference")
+    if args.episodes < 1:  # grasp policies use it; a typo for a tracking policy is refused too
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     check_video_args(args)
     check_robot_arg(args)
     run_path = None if args.rollout else (args.run if args.run is not None else default_policy())
@@ -570,18 +570,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_arguments(parser)
     args = parser.parse_args(argv)
-    from moim.cli import catch_lost_interrupts
+    from moim.cli import run_command
 
-    catch_lost_interrupts()
-    try:
-        from moim.train.runtime import check_gl_backend
-
-        check_gl_backend()  # a bad MUJOCO_GL fails inside `import mujoco`
-        return run(args)
-    except MoimError as e:
-        print(f"moim eval: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        from moim.cli import interrupted
-
-        return interrupted("moim eval")
+    return run_command("moim eval", run, args)
