@@ -62,15 +62,16 @@ eval: setup
 	$(BIN)/python -m moim.eval $(ARGS)
 
 # The README's test command. Slow tests (tiny PPO runs) are included. TEST_WORKERS pytest-xdist
-# workers (default 2: most of a test's time is single-threaded tracing and compiling); the
-# whole suite takes ~7-8 minutes on the 2-core CPU (BENCHMARKS.md, "Test suite").
-# TEST_WORKERS=0 runs it in one process.
+# workers (default 2: most of a test's time is single-threaded tracing and compiling), handed
+# one test at a time, slow ones first (tests/conftest.py): xdist's default chunks gave one
+# worker every slow test; see BENCHMARKS.md, "Test suite". TEST_WORKERS=0 runs it in one process.
 TEST_WORKERS ?= 2
+XDIST = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --maxschedchunk=1)
 test: setup
-	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest $(XDIST)
 
 test-fast: setup
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow"
+	$(BIN)/python -m pytest $(XDIST) -m "not slow"
 
 lint: setup
 	$(BIN)/ruff check moim tests tools benchmarks experiments

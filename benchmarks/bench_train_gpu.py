@@ -31,8 +31,21 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def ppo_run(cfg, refs, args) -> dict:
-    """One moim training run of ``cfg``; its timing and accuracy from metrics.jsonl."""
+    """One moim training run of ``cfg``; its timing and accuracy from metrics.jsonl. A run of
+    one segment (the default) is made a whole number of PPO updates per evaluation
+    (ppo.num_timesteps rounded up), so every one of --evals evaluations is made."""
+    import math
+
+    from moim.config import apply_overrides
+    from moim.train.config import steps_per_update
     from moim.train.trainer import train
+
+    if int(cfg.train.checkpoint_every) >= int(cfg.ppo.num_timesteps):
+        unit = steps_per_update(cfg) * int(cfg.train.evals_per_segment)
+        steps = math.ceil(int(cfg.ppo.num_timesteps) / unit) * unit
+        cfg = apply_overrides(
+            cfg, [f"ppo.num_timesteps={steps}", f"train.checkpoint_every={steps}"]
+        )
 
     run_dir = args.out / f"{args.preset}-{cfg.ppo.num_envs}envs-{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.time()

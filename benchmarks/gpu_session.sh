@@ -14,7 +14,8 @@
 #   accuracy: `make train`'s default (improved, bundled sample) with the GPU defaults: compile,
 #            steady steps/s and wall time to a mean evaluation ee error below 1 cm;
 #   compile: make train's GPU default: cold compile (XLA defaults / GPU autotuning off), warm-cache
-#            compile, then PPO steps/s of the study preset (20 substeps);
+#            compile, then PPO steps/s of the study preset (20 substeps; its training budget
+#            STUDY_TRAIN_S, default COLD_TRAIN_S);
 #   ppo:     PPO steps/s vs batch: the study preset (20 x 1/240 s substeps) at PPO_ENVS env
 #            counts (4096 8192 16384), PPO_STEPS env steps (10M) each, minibatch scaled;
 #   general: the generalisation protocol's training run (sample + dance_a + dance_b), improved
@@ -104,7 +105,7 @@ compile)
   if [ "${STUDY_LIMIT_S:-160}" -gt 0 ]; then  # STUDY_LIMIT_S=0 skips it
     timeout "${STUDY_LIMIT_S:-160}" python3 benchmarks/bench_train_gpu.py --preset study --skip-env \
       --target-ee 0.05 --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/study" \
-      --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
+      --set train.time_limit_s="${STUDY_TRAIN_S:-${COLD_TRAIN_S:-100}}" --set train.final_rollout=false 2>&1 \
       | grep -v warp | tee -a "$log"
   fi
   find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null

@@ -59,11 +59,45 @@ def _check_writable_from(path: Path, target: Path) -> None:
 def check_output_file(path: str | Path) -> Path:
     """Fail before any work when ``path`` cannot be written as a file (a folder is in the way,
     a parent is a file, no write permission); creates nothing."""
+    if str(path).endswith(("/", os.sep)):  # Path() would drop the slash and write the file
+        raise InputError(path, "ends in a slash, which names a folder; expected a file name")
     path = Path(path)
     if os.path.isdir(path):
         raise InputError(path, "output is a folder, expected a file name")
     _check_writable_from(path, path.parent)
+    if os.path.isfile(path):
+        _check_replaceable(path)
     return path
+
+
+_FS_IOC_GETFLAGS = 0x80086601  # Linux: a file's attributes (chattr/lsattr)
+_FS_NO_REPLACE = {0x10: "immutable", 0x20: "append-only"}  # FS_IMMUTABLE_FL, FS_APPEND_FL
+
+
+def _check_replaceable(path: Path) -> None:
+    """An existing output whose attributes forbid replacing it (``chattr +i`` or ``+a``)
+    fails now, not at the final rename after the work."""
+    import array
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return  # unreadable: the write check or the rename reports it
+    try:
+        flags = array.array("i", [0])
+        fcntl.ioctl(fd, _FS_IOC_GETFLAGS, flags, True)
+    except OSError:
+        return  # a file system without these attributes
+    finally:
+        os.close(fd)
+    for bit, name in _FS_NO_REPLACE.items():
+        if flags[0] & bit:
+            raise InputError(
+                path,
+                f"the file exists and is {name} (lsattr shows it), so it cannot be replaced; "
+                "pass another output or clear the attribute (chattr)",
+            )
 
 
 def check_not_input(

@@ -30,3 +30,9 @@ def bad_output_dirs(tmp_path):
     if Path("/proc").is_dir():
         cases[Path("/proc/moim-out")] = "cannot write here"
     return afile, cases
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow tests first, so pytest-xdist's workers (which take the first tests in turns)
+    share them instead of one worker ending the run alone on a long one."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -262,6 +262,12 @@ def test_bad_options():
         "pd_replay": None,
         "study_run": Path("runs/x"),
     }
+    for text in (",", "replay,", " , replay"):  # read as no or fewer baselines before
+        with pytest.raises(cli.ConfigError, match="has an empty item"):
+            cli.parse_baselines(text)
+    with pytest.raises(cli.ConfigError, match="'none' cannot be combined"):
+        cli.parse_baselines("none,replay")
+    assert cli.parse_baselines("none") == {}
     with pytest.raises(cli.ConfigError, match="success_ee_m"):
         cli.parse_thresholds(["success_ee=0.1"])
     assert cli.parse_thresholds(["success_ee_m=0.03"]).success_ee_m == 0.03

@@ -293,7 +293,10 @@ def test_bad_output_paths_fail_before_extraction(tmp_path):
     cases = [
         (["-o", str(blocker / "o.npz")], "is a file, not a folder"),
         (["-o", str(out), "--overlay", str(blocker / "ov.mp4")], "is a file, not a folder"),
-        (["-o", str(tmp_path)], "must be an .npz"),
+        (["-o", str(tmp_path)], "is a folder"),
+        (["-o", str(tmp_path / "o.txt")], "must be an .npz"),
+        (["-o", f"{out}/"], "ends in a slash"),  # wrote o.npz before
+        (["-o", str(out), "--overlay", f"{tmp_path}/ov.mp4/"], "ends in a slash"),
         (["-o", str(tmp_path / "folder.npz")], "is a folder"),
         (["-o", str(out), "--overlay", str(SLP)], "overwrite the input video"),
     ]

@@ -52,6 +52,30 @@ def test_unwritable_output_refused_before_work(tmp_path, clip, capsys):
     assert not list((tmp_path / "folder.npz").iterdir())
 
 
+def test_output_name_with_a_trailing_slash_is_refused(tmp_path, clip, capsys):
+    """``-o y.npz/`` names a folder; it wrote the file y.npz before."""
+    rc, err = _retarget(capsys, clip, "-o", f"{tmp_path}/y.npz/", *FAST)
+    assert rc == 2 and "ends in a slash" in err, err
+    assert not (tmp_path / "y.npz").exists()
+
+
+def test_an_immutable_output_is_refused_before_work(tmp_path, clip, capsys):
+    """``chattr +i``: found only at the final rename, after the retargeting, before."""
+    import shutil
+    import subprocess
+
+    out = tmp_path / "kept.npz"
+    out.write_bytes(b"earlier output")
+    if not shutil.which("chattr") or subprocess.run(["chattr", "+i", out]).returncode:
+        pytest.skip("chattr +i needs root and a file system with file attributes")
+    try:
+        rc, err = _retarget(capsys, clip, "-o", out, *FAST)
+    finally:
+        subprocess.run(["chattr", "-i", out], check=True)
+    assert rc == 2 and "is immutable" in err and str(out) in err, err
+    assert out.read_bytes() == b"earlier output"
+
+
 def test_output_is_input_refused(tmp_path, clip, capsys):
     before = clip.read_bytes()
     link = tmp_path / "link.npz"

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import ctypes.util
 import os
+import signal
 import subprocess
 import sys
 
 import pytest
+
+
+def _sigint_default() -> None:
+    """In the child before it starts: Ctrl-C handled as in a terminal, also when the tests
+    run in the background (where SIGINT is inherited as ignored and Python leaves it so)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _python(code: str, **env: str) -> subprocess.CompletedProcess:
@@ -17,6 +24,7 @@ def _python(code: str, **env: str) -> subprocess.CompletedProcess:
         text=True,
         timeout=120,
         env={**os.environ, **env},
+        preexec_fn=_sigint_default,
     )
 
 
@@ -71,7 +79,6 @@ def test_a_bad_mujoco_gl_is_a_clear_error_in_every_command(tmp_path) -> None:
 def test_ctrl_c_exits_130_with_one_line(tmp_path) -> None:
     """Ctrl-C during the first compile: "interrupted", rc 130, no traceback (and no crash of
     the interpreter's teardown, which native XLA threads could cause: rc 139)."""
-    import signal
     import time
 
     argv = ["-m", "moim.eval", "--out", str(tmp_path / "e"), "--no-video"]
@@ -81,6 +88,7 @@ def test_ctrl_c_exits_130_with_one_line(tmp_path) -> None:
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "JAX_PLATFORMS": "cpu", "MOIM_JAX_CACHE": str(tmp_path / "c")},
+        preexec_fn=_sigint_default,
     )
     time.sleep(8)  # imports done, compiling the rollout (a cold cache: ~20 s)
     # Ctrl-C until it ends, as a user would (one that lands in JAX's gc callback is sent

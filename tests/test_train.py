@@ -12,23 +12,17 @@ from moim.errors import ConfigError, InputError, UnknownNameError
 from moim.motion.reference import ReferenceMotion
 from moim.robots import get_robot
 from moim.robots.kinematics import Kinematics
-from moim.train.config import default_config, steps_per_update
+from moim.train.config import SMOKE_SIZES, default_config, steps_per_update
 from moim.train.policy_io import load_policy
 from moim.train.trainer import segment_plan
 
 SPEC = get_robot("iiwa14")
 
 TINY = [
+    *SMOKE_SIZES,
     "ppo.num_timesteps=2048",
     "train.checkpoint_every=1024",
-    "ppo.num_envs=8",
-    "ppo.batch_size=8",
-    "ppo.num_minibatches=4",
-    "ppo.unroll_length=8",
-    "ppo.num_updates_per_batch=1",
-    "ppo.num_eval_envs=4",
-    "env.episode_length=16",
-    "train.log_every=512",
+    "train.log_every=0",  # no host callback: the persistent cache keeps the training step
     "ppo.network.policy_hidden_layer_sizes=[16]",
     "ppo.network.value_hidden_layer_sizes=[16]",
     "train.final_rollout=false",
@@ -178,15 +172,44 @@ def test_train_cli_resume_errors_name_the_run_folder(tmp_path, capsys):
     assert "drop --config" in capsys.readouterr().err
 
 
+def test_segments_hold_whole_updates_per_evaluation():
+    """Brax trains equal epochs between evaluations, each rounded up to whole PPO updates:
+    a segment of 49 updates with 10 evaluations trained 50 (1,024,000 env steps where the
+    run counted 1,003,520, and metrics.jsonl's steps went back at the next segment)."""
+    from moim.train.trainer import segment_evals, segment_plan
+
+    grasp = default_config(
+        "grasp",
+        "cpu",
+        [
+            "train.checkpoint_every=1000000",
+            "train.evals_per_segment=10",
+            "ppo.num_timesteps=3000000",
+        ],
+    )
+    assert segment_plan(grasp) == [1_024_000, 1_024_000, 962_560]  # 20,480 per update
+    # the short last segment (47 updates, a prime) is evaluated at its end only
+    assert [segment_evals(n, 10) for n in (50, 50, 47)] == [11, 11, 1]
+    assert segment_evals(49, 10) == 8  # 7 x 7: 7 evaluations and Brax's start one
+    assert segment_evals(31, 5) == 1 and segment_evals(27, 5) == 4 and segment_evals(1, 5) == 1
+    one = default_config("improved", "cpu", ["train.evals_per_segment=1"])
+    assert sum(segment_plan(one)) >= one.ppo.num_timesteps
+    assert segment_plan(one)[0] == 512_000  # the CPU default as before: 25 updates of 20,480
+
+
 @pytest.mark.slow
-def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
+def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path, caplog):
+    import logging
+
     import jax
 
     from moim import compat
     from moim.train.trainer import train
 
     compat.install()
-    cfg = default_config("improved", "cpu", TINY)
+    caplog.set_level(logging.DEBUG, logger="jax._src.compiler")
+    two_evals = [*TINY, "train.evals_per_segment=2"]  # segments of 4 updates: 2 evaluations
+    cfg = default_config("improved", "cpu", two_evals)
     refs = [_reference()]
     full = train(cfg, refs, tmp_path / "full", progress=False)
     assert full.env_steps == 2048
@@ -196,7 +219,7 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     with pytest.raises(InputError, match="already exists"):
         train(cfg, refs, tmp_path / "part", progress=False)
     # resumed as a run of 1024 steps (done: only its policy), then lengthened to 2048
-    short = default_config("improved", "cpu", [*TINY, "ppo.num_timesteps=1024"])
+    short = default_config("improved", "cpu", [*two_evals, "ppo.num_timesteps=1024"])
     assert train(short, refs, tmp_path / "part", progress=False, resume=True).env_steps == 1024
     assert (tmp_path / "part" / "policy.msgpack").exists()
     resumed = train(cfg, refs, tmp_path / "part", progress=False, resume=True)
@@ -207,15 +230,17 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     saved = json.loads((tmp_path / "part" / "config.json").read_text())
     assert saved["ppo"]["num_timesteps"] == 2048
     lines = [json.loads(x) for x in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
-    assert [x["steps"] for x in lines] == [1024, 2048]
+    # Brax's evaluation at the start of the second segment repeats the first one's last
+    # (same parameters) and is not logged again
+    assert [x["steps"] for x in lines] == [0, 512, 1024, 1536, 2048]
     part_lines = (tmp_path / "part" / "metrics.jsonl").read_text().splitlines()
-    assert [json.loads(x)["steps"] for x in part_lines] == [1024, 2048]
+    assert [json.loads(x)["steps"] for x in part_lines] == [0, 512, 1024, 1536, 2048]
     # training wall time to each checkpoint, summed over the calls (here two)
     walls = json.loads((tmp_path / "part" / "wall_times.json").read_text())
     assert set(walls) == {"1024", "2048"} and 0 < walls["1024"] < walls["2048"]
     # metrics.jsonl's wall_time_s counts the same way: the resumed row continues the first
     part_rows = [json.loads(x) for x in part_lines]
-    assert walls["1024"] <= part_rows[1]["wall_time_s"] <= walls["2048"] + 1.0
+    assert walls["1024"] <= part_rows[3]["wall_time_s"] <= walls["2048"] + 1.0
     assert all("ee_error_m" in x and "joint_pos" in x["reward"] for x in lines)
     assert list((tmp_path / "full" / "tb").iterdir())
     policy, run_cfg = load_policy(tmp_path / "full")
@@ -226,10 +251,15 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path):
     act = np.asarray(policy(obs, jax.random.PRNGKey(0)))
     assert act.shape == (7,) and np.all(np.abs(act) <= 1)
     assert run_cfg.env.preset == "improved"
+    # train.log_every=0: no program of the runs is refused by the persistent compilation
+    # cache, so segments, resumes and later runs reuse the training step's compile
+    assert not [r for r in caplog.records if "uses host callbacks" in r.getMessage()]
 
 
 @pytest.mark.slow
-def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(tmp_path):
+def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(tmp_path, caplog):
+    import logging
+
     from moim import compat
     from moim.train.trainer import train
 
@@ -245,9 +275,14 @@ def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(t
             "train.checkpoint_every=2048",
             "train.evals_per_segment=2",
             "train.time_limit_s=0.001",
+            "train.log_every=512",  # training metrics between evaluations (CPU default)
         ],
     )
+    caplog.set_level(logging.DEBUG, logger="jax._src.compiler")
     result = train(cfg, [_reference()], tmp_path / "run", progress=False)
+    # Brax reports them from a host callback in the training step, which XLA's persistent
+    # cache does not keep (the reason the GPU default has train.log_every=0)
+    assert [r for r in caplog.records if "uses host callbacks" in r.getMessage()]
     assert result.stopped == "time_limit" and result.env_steps == 1024
     assert (tmp_path / "run" / "checkpoints" / f"{1024:012d}").is_dir()
     lines = (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()

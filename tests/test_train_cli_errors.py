@@ -78,7 +78,7 @@ def test_config_errors_leave_no_run_folder(tmp_path, capsys):
         ("ppo.num_timesteps=0", "ppo.num_timesteps must be >= 1"),
         ("ppo.network.activation='nosuch'", "ppo.network.activation must be one of"),
         ("ppo.network.policy_hidden_layer_sizes=[0]", "ppo.network.policy_hidden_layer_sizes"),
-        ("train.log_every=0", "train.log_every must be >= 1"),
+        ("train.log_every=-1", "train.log_every must be >= 1 env step, or 0"),
     ],
 )
 def test_invalid_ppo_numbers_name_the_key(override, words):
@@ -249,6 +249,40 @@ def test_a_run_folder_in_use_is_refused(tmp_path):
     finally:
         os.close(fd)
     assert sorted(p.name for p in run.iterdir()) == ["checkpoints", "config.json"]
+
+
+def test_a_new_run_folder_another_fresh_training_just_made_is_refused(tmp_path):
+    """Two fresh trainings into one new folder: the first makes and locks it before its
+    checks, the second is refused (before, both found no config.json and both trained)."""
+    import fcntl
+    import os
+
+    from moim.train.trainer import train
+
+    run = tmp_path / "new" / "run"
+    run.mkdir(parents=True)
+    fd = os.open(run, os.O_RDONLY)  # as the first training holds it, still empty
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(InputError, match="another moim train is running in this run folder"):
+            train(_tiny(2048), [_reference()], run, progress=False)
+    finally:
+        os.close(fd)
+    assert run.is_dir() and not list(run.iterdir())  # the first one's folder is left to it
+
+
+def test_a_failed_fresh_start_removes_the_folders_it_made(tmp_path):
+    from moim.train.trainer import train
+
+    bad = _tiny(2048)
+    bad.ppo.learning_rate = -1.0
+    with pytest.raises(ConfigError):
+        train(bad, [_reference()], tmp_path / "a" / "b" / "run", progress=False)
+    assert not (tmp_path / "a").exists()
+    (tmp_path / "kept").mkdir()  # a folder that was there stays, empty
+    with pytest.raises(ConfigError):
+        train(bad, [_reference()], tmp_path / "kept", progress=False)
+    assert (tmp_path / "kept").is_dir()
 
 
 def test_a_grasp_reference_with_nowhere_for_the_object_names_the_file(tmp_path):

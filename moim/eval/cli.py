@@ -139,8 +139,16 @@ def parse_baselines(text: str) -> dict[str, Path | None]:
     from moim.eval.report import PD_REPLAY
 
     out: dict[str, Path | None] = {}
-    for item in (s.strip() for s in text.split(",")):
-        if not item or item == "none":
+    items = [s.strip() for s in text.split(",")]
+    if "" in items:  # "," or "replay," read as fewer baselines than meant, without a word
+        raise ConfigError(
+            f"--baselines {text!r} has an empty item; give replay, {STUDY_RUN}=RUN_DIR or none, "
+            "separated by single commas"
+        )
+    if "none" in items and len(items) > 1:
+        raise ConfigError(f"--baselines {text!r}: 'none' cannot be combined with other baselines")
+    for item in items:
+        if item == "none":
             continue
         if item in ("replay", PD_REPLAY):
             out[PD_REPLAY] = None
@@ -453,7 +461,7 @@ def check_source_video(path: Path) -> None:
             path,
             "cannot open the source video"
             + ("" if not opened else " (no frame could be decoded)")
-            + ": not a video file OpenCV can read, or corrupt",
+            + ": a file with no video frames, not a video file OpenCV can read, or corrupt",
         )
 
 

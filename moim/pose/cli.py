@@ -22,9 +22,9 @@ help = "3D arm motion + hand state from a video (MediaPipe Pose) -> HumanMotion 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("video", type=Path, help="input video (.mp4, .avi, .mov, ...)")
-    p.add_argument("-o", "--output", type=Path, required=True, help="output HumanMotion .npz")
+    p.add_argument("-o", "--output", required=True, help="output HumanMotion .npz")
     p.add_argument("--arm", choices=("right", "left"), default="right", help="arm to track")
-    p.add_argument("--overlay", type=Path, help="also write the video with landmarks (.mp4)")
+    p.add_argument("--overlay", help="also write the video with landmarks (.mp4)")
     p.add_argument(
         "--model-complexity",
         type=int,
@@ -55,14 +55,13 @@ def run(args: argparse.Namespace) -> int:
     from moim.io import check_not_input, check_output_file
     from moim.pose.extract import default_config, extract_video
 
-    out = Path(args.output)
+    out = check_output_file(args.output)  # the string: a trailing slash is refused
     if out.suffix.lower() != ".npz":
         raise InputError(out, "output must be an .npz file")
-    check_output_file(out)
     if args.overlay:
-        if Path(args.overlay).suffix.lower() not in (".mp4", ".avi"):
+        args.overlay = check_output_file(args.overlay)
+        if args.overlay.suffix.lower() not in (".mp4", ".avi"):
             raise InputError(args.overlay, "overlay must be an .mp4 or .avi file")
-        check_output_file(args.overlay)
     for o in [out] + ([Path(args.overlay)] if args.overlay else []):
         check_not_input(o, args.video, "output would overwrite the input video")
     overrides = list(args.overrides)

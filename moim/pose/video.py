@@ -64,8 +64,8 @@ def _open_capture(path: Path):
         cap.release()
         raise InputError(
             path,
-            "cannot be opened as a video (corrupt file, or a container or codec this OpenCV build "
-            "cannot decode)",
+            "cannot be opened as a video (a file with no video frames, a corrupt file, or a "
+            "container or codec this OpenCV build cannot decode)",
         )
     return cap
 
@@ -95,8 +95,8 @@ def probe_video(
         if not ok or frame is None:
             raise InputError(
                 path,
-                "the container opened but no frame could be decoded (unsupported codec or "
-                "corrupt video stream)",
+                "the container opened but no frame could be decoded (no frames, an unsupported "
+                "codec or a corrupt video stream)",
             )
         height, width = frame.shape[:2]
         count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))

@@ -17,9 +17,7 @@ help = "retarget human arm motion (video pose, mocap) onto the robot -> referenc
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", type=Path, help="human motion file (.npz, .txt DeepMimic, .bvh, .c3d)")
-    p.add_argument(
-        "-o", "--output", type=Path, required=True, help="reference motion .npz to write"
-    )
+    p.add_argument("-o", "--output", required=True, help="reference motion .npz to write")
     p.add_argument(
         "--arm", choices=("right", "left"), default="right", help="which arm (default right)"
     )
@@ -53,10 +51,9 @@ def run(args: argparse.Namespace) -> int:
     from moim.sources import load_motion
 
     # everything is checked before the (slow) retargeting and before anything is written
-    out = Path(args.output)
+    out = check_output_file(args.output)  # the string: a trailing slash is refused
     if out.suffix != ".npz":
         raise InputError(out, "output must be an .npz file")
-    check_output_file(out)
     check_not_input(out, args.input)
     if args.fps is not None and not args.fps > 0:  # NaN too
         raise ConfigError(f"--fps must be positive, got {args.fps}")

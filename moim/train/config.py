@@ -21,6 +21,18 @@ from moim.train.tasks import env_config, validate_env
 
 BACKENDS = ("cpu", "gpu")
 
+# PPO sizes of a smoke run, a few seconds of training on a CPU once compiled (the tests' and
+# the benchmarks' tiny runs): overrides for any preset, with ppo.num_timesteps to add
+SMOKE_SIZES = (
+    "ppo.num_envs=8",
+    "ppo.batch_size=8",
+    "ppo.num_minibatches=4",
+    "ppo.unroll_length=8",
+    "ppo.num_updates_per_batch=1",
+    "ppo.num_eval_envs=4",
+    "env.episode_length=16",
+)
+
 
 def _ppo(backend: str, preset: str) -> dict[str, Any]:
     common = {
@@ -97,8 +109,15 @@ def default_config(
                 "seed": 0,
                 "backend": backend,
                 "checkpoint_every": 500_000 if backend == "cpu" else 10_000_000,  # env steps
-                "log_every": 50_000 if backend == "cpu" else 2_000_000,  # env steps (progress)
-                "evals_per_segment": 1,  # evaluations (metrics.jsonl lines) per segment
+                # env steps between training-metric updates of the progress bar and
+                # TensorBoard (episode/...); 0 = none, only the evaluations. Brax reports them
+                # from a host callback inside the training step, and XLA's persistent cache
+                # keeps no program with one: with 0 the step compiles once and is then reused
+                # by every later segment, resume and run (on the GPU ~30 s a segment; see
+                # BENCHMARKS.md, Compile time), so the GPU default reports at evaluations
+                "log_every": 50_000 if backend == "cpu" else 0,
+                # evaluations (metrics.jsonl lines) per segment
+                "evals_per_segment": 1 if backend == "cpu" else 5,
                 "final_rollout": True,  # full-clip deterministic rollout per reference at the end
                 # wall-clock budget [s] of the training (0 = none): past it the run stops at
                 # the next evaluation and keeps that evaluation's parameters as its policy
@@ -152,8 +171,10 @@ def validate(cfg: ConfigDict) -> None:
         raise ConfigError("train.evals_per_segment must be >= 1")
     if cfg.train.checkpoint_every < 1:
         raise ConfigError("train.checkpoint_every must be >= 1 env step")
-    if int(cfg.train.log_every) < 1:
-        raise ConfigError(f"train.log_every must be >= 1 env step, got {cfg.train.log_every}")
+    if int(cfg.train.log_every) < 0:
+        raise ConfigError(
+            f"train.log_every must be >= 1 env step, or 0 for none, got {cfg.train.log_every}"
+        )
     if float(cfg.train.get("time_limit_s", 0.0)) < 0:
         raise ConfigError("train.time_limit_s must be >= 0 s (0: no limit)")
 

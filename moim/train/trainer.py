@@ -114,14 +114,25 @@ def _checkpoints(run_dir: Path, bounds: Sequence[int]) -> list[Path]:
 
 
 def segment_plan(cfg: ConfigDict) -> list[int]:
-    """Env steps of each ppo.train call (multiples of the steps per PPO update)."""
+    """Env steps of each ppo.train call: whole PPO updates, and a full segment a whole number
+    of updates per evaluation (Brax trains equal epochs between evaluations, rounding each
+    up: a segment of 49 updates with 10 evaluations trained 50)."""
     per = steps_per_update(cfg)
-    seg = max(1, math.ceil(cfg.train.checkpoint_every / per)) * per
+    unit = per * max(1, int(cfg.train.evals_per_segment))
+    seg = max(1, math.ceil(cfg.train.checkpoint_every / unit)) * unit
     total = max(1, math.ceil(cfg.ppo.num_timesteps / per)) * per
     plan = [seg] * (total // seg)
     if total % seg:
         plan.append(total % seg)
     return plan
+
+
+def segment_evals(updates: int, evals_per_segment: int) -> int:
+    """Brax's ``num_evals`` for a segment of ``updates`` PPO updates: evaluations after an
+    equal number of updates each, as many as asked for or the most that divide the segment
+    (a short last segment), plus Brax's one at the segment start when there are several."""
+    k = max(d for d in range(1, min(evals_per_segment, updates) + 1) if updates % d == 0)
+    return 1 if k == 1 else k + 1
 
 
 # what a resumed run may change: its length and the wall-clock budget / reporting of this call
@@ -368,12 +379,9 @@ def _load_checkpoint(ppo_checkpoint, path: Path):
         ) from None
 
 
-def _undo_start(run_dir: Path, existed: set[str] | None) -> None:
-    """Remove what a failed fresh start wrote: the folder if it made it (``existed`` None),
-    else the run files it added to the folder that was there."""
-    if existed is None:
-        shutil.rmtree(run_dir, ignore_errors=True)
-        return
+def _undo_start(run_dir: Path, existed: set[str]) -> None:
+    """Remove the run files a failed fresh start added to its folder (``existed``: the
+    names there before; a folder made for the run is removed by the folder lock)."""
     for name in ("config.json", "references.json", "metrics.jsonl", "tb", "checkpoints"):
         p = run_dir / name
         if name in existed or not p.exists():
@@ -386,12 +394,20 @@ def _undo_start(run_dir: Path, existed: set[str] | None) -> None:
 
 @contextlib.contextmanager
 def _run_folder_lock(run_dir: Path) -> Iterator[None]:
-    """Hold an exclusive lock on an existing run folder (flock on the folder itself, so no
-    file is added) while this process trains in it: a second ``moim train --resume`` of the
-    same run is refused instead of both writing its checkpoints and log."""
-    if not run_dir.is_dir():
-        yield  # a fresh run into a new folder: the "already exists" check guards it
-        return
+    """Hold an exclusive lock on the run folder (flock on the folder itself, so no file is
+    added) while this process trains in it: a second ``moim train`` of the same folder, a
+    ``--resume`` or a fresh run started at the same moment, is refused instead of both
+    writing its checkpoints and log. A fresh run's folder is made here, to be locked before
+    anything is checked; if it is still empty when this ends (a failed start) it is removed
+    again, with the parents made for it."""
+    made = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
+    if made:
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise InputError(
+                e.filename or run_dir, f"cannot make the run folder: {e.strerror or e}"
+            ) from None
     fd = os.open(run_dir, os.O_RDONLY)
     try:
         try:
@@ -402,7 +418,14 @@ def _run_folder_lock(run_dir: Path) -> Iterator[None]:
                 "another moim train is running in this run folder; wait for it to end "
                 "(or stop it), then pass --resume",
             ) from None
-        yield
+        try:
+            yield
+        finally:
+            for p in made:  # innermost first; a folder the run wrote into is not empty
+                try:
+                    p.rmdir()
+                except OSError:
+                    break
     finally:
         os.close(fd)  # releases the lock
 
@@ -480,7 +503,7 @@ def _train(
     restore = have.get(step, have.get(0))  # None: Brax's initialisation (0: older runs')
     restore_params = _load_checkpoint(ppo_checkpoint, restore) if restore else None
     fresh = not (run_dir / "config.json").exists()
-    existed = {f.name for f in run_dir.iterdir()} if run_dir.is_dir() else None
+    existed = {f.name for f in run_dir.iterdir()}  # the lock made the folder if it was new
     if note:
         print(f"moim train: {note}")
     walls = _read_wall_times(run_dir)
@@ -501,8 +524,7 @@ def _train(
         if isinstance(e, OSError):
             raise InputError(e.filename or run_dir, f"cannot write: {e.strerror or e}") from None
         raise
-    k = int(cfg.train.evals_per_segment)
-    evals = 1 if k <= 1 else k + 1  # k > 1: Brax adds an evaluation at the segment start
+    per = steps_per_update(cfg)
     time_limit = float(cfg.train.get("time_limit_s", 0.0))
     latest: dict[str, Any] = {}  # the parameters of the last evaluation point of the segment
 
@@ -510,9 +532,11 @@ def _train(
         latest.update(step=int(seg_step), params=params)
 
     def report(seg_step, metrics):
-        logger.progress_fn(seg_step, metrics)
         # evaluation metrics come right after keep_params saw that step's parameters
         at_eval = any(str(key).startswith("eval/") for key in metrics)
+        if at_eval and int(seg_step) == 0 and step > 0:
+            return  # a later segment's start: the parameters the last segment ended with
+        logger.progress_fn(seg_step, metrics)
         past = time_limit > 0 and time.time() - t0 > time_limit
         if at_eval and past and int(seg_step) > 0 and latest.get("step") == int(seg_step):
             raise _TimeLimitReached
@@ -535,7 +559,7 @@ def _train(
             _, params, _ = ppo.train(
                 environment=env,
                 num_timesteps=plan[seg],
-                num_evals=evals,
+                num_evals=segment_evals(plan[seg] // per, int(cfg.train.evals_per_segment)),
                 episode_length=int(cfg.env.episode_length),
                 wrap_env_fn=wrap_for_training,
                 num_envs=p.num_envs,
@@ -557,8 +581,10 @@ def _train(
                 seed=int(cfg.train.seed) + seg,
                 # segment 0: Brax initialises from the seed (the same parameters every time)
                 restore_params=restore_params,
-                log_training_metrics=True,
-                training_metrics_steps=int(cfg.train.log_every),
+                # a host callback in the training step (train.log_every; 0: none, and the
+                # step is then kept by the persistent compilation cache)
+                log_training_metrics=int(cfg.train.log_every) > 0,
+                training_metrics_steps=int(cfg.train.log_every) or None,
                 progress_fn=report,
                 policy_params_fn=keep_params,
                 # pmap, not jit(vmap): the reset states then have the types of the training
