@@ -3,8 +3,9 @@
 #
 #   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | compile | ppo | general | grasp | study)
 #
-# Run from the repository root on the GPU machine, with .whl/ (../shared/tools/device_wheels.sh
-# + tqdm) and, for `general` and `study`, the protocol's training references in gpu_refs/
+# Run from the repository root on the GPU machine, with .whl/ (`../shared/tools/device_wheels.sh
+# && ../shared/tools/device_wheels.sh tqdm==4.70.1 filelock==4.6.1`, the pins of pyproject.toml)
+# and, for `general` and `study`, the protocol's training references in gpu_refs/
 # (`python benchmarks/generalisation.py prepare`, then copy sample.npz, deepmimic_dance_a.npz and
 # deepmimic_dance_b.npz from out/generalisation/refs/; untracked files travel, ignored ones do
 # not). Results go to $OUT (default /tmp/moim_gpu): logs, bench JSON and

@@ -4,19 +4,33 @@ XLA's CPU fusion emitters make vmapped MJX pathologically slow (see BENCHMARKS.m
 flag that training sets in its ``main()`` is set here, before any test imports JAX.
 """
 
+import pytest
+
 from moim.train.runtime import configure
 
 configure("cpu")
 
 
 def pytest_configure(config):
-    """One persistent XLA compilation cache for the session: the tiny PPO runs compile the
-    same programs in every ``ppo.train`` call."""
+    """One persistent XLA compilation cache for the session, shared by the pytest-xdist
+    workers (the controller makes it and hands it to them): the tiny PPO runs compile the
+    same programs in every ``ppo.train`` call, on whichever worker runs them."""
     import tempfile
 
     from moim.train.runtime import enable_compile_cache
 
-    enable_compile_cache(tempfile.mkdtemp(prefix="moim-jax-cache-"))
+    worker = getattr(config, "workerinput", None)
+    if worker is not None:
+        config.moim_jax_cache = worker["moim_jax_cache"]
+    else:
+        config.moim_jax_cache = tempfile.mkdtemp(prefix="moim-jax-cache-")
+    enable_compile_cache(config.moim_jax_cache)
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: unknown when xdist is not loaded
+def pytest_configure_node(node):
+    """pytest-xdist (controller): each worker gets the controller's cache folder."""
+    node.workerinput["moim_jax_cache"] = node.config.moim_jax_cache
 
 
 def bad_output_dirs(tmp_path):

@@ -125,3 +125,14 @@ def test_a_ctrl_c_python_cannot_raise_is_sent_again() -> None:
         "    print('stopped')\n"
     )
     assert r.stdout.strip() == "stopped" and "Exception ignored" not in r.stderr, r.stderr
+
+
+def test_the_compile_cache_is_bounded_so_processes_can_share_it(pytestconfig) -> None:
+    """Bounded, JAX reads and writes the persistent cache under a file lock (filelock), so
+    the suite's workers share one (conftest) and two trainings can share ~/.cache/moim."""
+    import jax
+
+    from moim.train.runtime import COMPILE_CACHE_MAX_BYTES
+
+    assert jax.config.jax_compilation_cache_max_size == COMPILE_CACHE_MAX_BYTES
+    assert jax.config.jax_compilation_cache_dir == pytestconfig.moim_jax_cache

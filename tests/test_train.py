@@ -293,8 +293,9 @@ def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(t
 
 _TWO_DEVICES = """
 import json, sys
-from moim.train.runtime import configure
+from moim.train.runtime import configure, enable_compile_cache
 configure("cpu")
+enable_compile_cache({cache!r})  # the suite's: its second segment reuses the first's programs
 import jax
 from moim import compat
 from moim.train.config import default_config
@@ -310,7 +311,7 @@ print(json.dumps({{"devices": jax.local_device_count()}}))
 
 
 @pytest.mark.slow
-def test_training_spreads_over_two_host_devices_and_loads_on_one(tmp_path):
+def test_training_spreads_over_two_host_devices_and_loads_on_one(tmp_path, pytestconfig):
     """The multi-device path (Brax pmaps over local devices) on 2 CPU host devices; the
     policy it saves loads and acts in a 1-device process (this one)."""
     import os
@@ -322,7 +323,11 @@ def test_training_spreads_over_two_host_devices_and_loads_on_one(tmp_path):
 
     env = dict(os.environ)
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
-    code = _TWO_DEVICES.format(tests=str(Path(__file__).parent), out=str(tmp_path / "run"))
+    code = _TWO_DEVICES.format(
+        tests=str(Path(__file__).parent),
+        out=str(tmp_path / "run"),
+        cache=pytestconfig.moim_jax_cache,
+    )
     proc = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900
     )
