@@ -37,11 +37,10 @@ def ppo_run(cfg, refs, args) -> dict:
     import math
 
     from moim.config import apply_overrides
-    from moim.train.config import steps_per_update
-    from moim.train.trainer import train
+    from moim.train.trainer import segment_unit, train
 
     if int(cfg.train.checkpoint_every) >= int(cfg.ppo.num_timesteps):
-        unit = steps_per_update(cfg) * int(cfg.train.evals_per_segment)
+        unit = segment_unit(cfg)
         steps = math.ceil(int(cfg.ppo.num_timesteps) / unit) * unit
         cfg = apply_overrides(
             cfg, [f"ppo.num_timesteps={steps}", f"train.checkpoint_every={steps}"]

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         args.overlay = check_output_file(args.overlay)
         if args.overlay.suffix.lower() not in (".mp4", ".avi"):
             raise InputError(args.overlay, "overlay must be an .mp4 or .avi file")
-    for o in [out] + ([Path(args.overlay)] if args.overlay else []):
+    for o in [out] + ([args.overlay] if args.overlay else []):
         check_not_input(o, args.video, "output would overwrite the input video")
     overrides = list(args.overrides)
     if args.model_complexity is not None:

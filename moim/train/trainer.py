@@ -113,12 +113,18 @@ def _checkpoints(run_dir: Path, bounds: Sequence[int]) -> list[Path]:
     return [c for c in completed_checkpoints(run_dir) if int(c.name) in (0, *bounds)]
 
 
+def segment_unit(cfg: ConfigDict) -> int:
+    """Env steps a full segment is a multiple of: whole PPO updates per evaluation (Brax
+    trains equal epochs between evaluations, rounding each up: a segment of 49 updates with
+    10 evaluations trained 50)."""
+    return steps_per_update(cfg) * max(1, int(cfg.train.evals_per_segment))
+
+
 def segment_plan(cfg: ConfigDict) -> list[int]:
-    """Env steps of each ppo.train call: whole PPO updates, and a full segment a whole number
-    of updates per evaluation (Brax trains equal epochs between evaluations, rounding each
-    up: a segment of 49 updates with 10 evaluations trained 50)."""
+    """Env steps of each ppo.train call: whole PPO updates, and a full segment a multiple of
+    ``segment_unit``."""
     per = steps_per_update(cfg)
-    unit = per * max(1, int(cfg.train.evals_per_segment))
+    unit = segment_unit(cfg)
     seg = max(1, math.ceil(cfg.train.checkpoint_every / unit)) * unit
     total = max(1, math.ceil(cfg.ppo.num_timesteps / per)) * per
     plan = [seg] * (total // seg)
