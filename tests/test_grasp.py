@@ -197,9 +197,10 @@ def test_grasp_env_jit_reset_step_finite():
     assert env.action_size == 7 and int(env.grasp_frame[0]) == prep.grasp_frame
     assert GraspEnv(default_config(["action.gripper=policy"]), [ref]).action_size == 8
     g = int(env.grasp_frame[0])
-    starts = [int(jax.jit(env.reset)(jax.random.PRNGKey(i)).info["frame"]) - 1 for i in range(8)]
+    reset = jax.jit(env.reset)  # one program for every key below
+    starts = [int(reset(jax.random.PRNGKey(i)).info["frame"]) - 1 for i in range(8)]
     assert all(max(g - 100, 0) <= f <= g - 10 for f in starts)
-    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    state = reset(jax.random.PRNGKey(0))
     assert state.obs.shape == (env.observation_size,)
     step = jax.jit(env.step)
     for _ in range(3):
@@ -222,7 +223,7 @@ def test_grasp_env_jit_reset_step_finite():
     from moim.grasp.scene import grasp_yaw
 
     yaw = grasp_yaw(np.asarray(env.bank.qpos[0, g]))
-    q0 = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(3)).pipeline_state.qpos)
+    q0 = np.asarray(reset(jax.random.PRNGKey(3)).pipeline_state.qpos)
     quat = q0[env._obj_qadr + 3 : env._obj_qadr + 7]
     assert abs(2 * np.arctan2(quat[3], quat[0]) - yaw) <= 0.2 + 1e-5  # +- yaw_noise_rad
 
