@@ -131,12 +131,10 @@ COMPILE_CACHE_MAX_BYTES = 4 << 30
 def enable_compile_cache(path: str | None = None) -> None:
     """Persistent XLA compilation cache (segments of a run recompile the same programs).
 
-    Bounded by ``COMPILE_CACHE_MAX_BYTES`` when ``filelock`` is installed: JAX then reads and
-    writes each entry under a file lock, so several processes (two trainings, the test
+    Bounded by ``COMPILE_CACHE_MAX_BYTES``: JAX then reads and writes each entry under a file
+    lock (``filelock``, a pinned dependency), so several processes (two trainings, the test
     suite's workers) can share the cache; unbounded, an entry is written in place and a
     process beside it could read it half-written."""
-    import importlib.util
-
     import jax
 
     cache = path or os.environ.get(
@@ -144,8 +142,7 @@ def enable_compile_cache(path: str | None = None) -> None:
     )
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    if importlib.util.find_spec("filelock") is not None:  # JAX needs it for a bounded cache
-        jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_MAX_BYTES)
+    jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_MAX_BYTES)
 
 
 def _backends_initialised() -> bool:
