@@ -65,6 +65,7 @@ eval: setup
 # workers (default 2: most of a test's time is single-threaded tracing and compiling), handed
 # one test at a time, slow ones first (tests/conftest.py): xdist's default chunks gave one
 # worker every slow test; see BENCHMARKS.md, "Test suite". TEST_WORKERS=0 runs it in one process.
+# The tests compile with LLVM's optimisation off (tests/conftest.py), the demo and training do not.
 TEST_WORKERS ?= 2
 XDIST = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --maxschedchunk=1)
 test: setup

@@ -4,10 +4,18 @@ XLA's CPU fusion emitters make vmapped MJX pathologically slow (see BENCHMARKS.m
 flag that training sets in its ``main()`` is set here, before any test imports JAX.
 """
 
+import os
+
 import pytest
 
 from moim.train.runtime import configure
 
+# The tests compile many small programs and run each briefly: LLVM's optimisation of the
+# generated CPU code is a third of a tiny training run's wall time and buys nothing here
+# (BENCHMARKS.md, "Test suite"). Users' runs (`make demo`, `make train`) keep XLA's default.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+if TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):  # the workers inherit it
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 configure("cpu")
 
 

@@ -322,7 +322,7 @@ def test_training_spreads_over_two_host_devices_and_loads_on_one(tmp_path, pytes
     import jax
 
     env = dict(os.environ)
-    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
     code = _TWO_DEVICES.format(
         tests=str(Path(__file__).parent),
         out=str(tmp_path / "run"),
