@@ -17,15 +17,17 @@ import argparse
 import json
 import logging
 import os
-import re
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from bench_compile_cache import _COMPILED  # JAX's "Finished XLA compilation" log line
+
+from moim.train.runtime import TEST_XLA_FLAG
+
 ROOT = Path(__file__).resolve().parent.parent
-_COMPILED = re.compile(r"Finished XLA compilation of jit\((\w+)\) in ([0-9.]+) sec")
-DEFAULT_FLAGS = ("", "--xla_backend_optimization_level=0")
+DEFAULT_FLAGS = ("", TEST_XLA_FLAG)
 
 
 class _Seconds(logging.Handler):

@@ -8,14 +8,13 @@ import os
 
 import pytest
 
-from moim.train.runtime import configure
+from moim.train.runtime import TEST_XLA_FLAG, configure
 
 # The tests compile many small programs and run each briefly: LLVM's optimisation of the
 # generated CPU code is a third of a tiny training run's wall time and buys nothing here
 # (BENCHMARKS.md, "Test suite"). Users' runs (`make demo`, `make train`) keep XLA's default.
-TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
-if TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):  # the workers inherit it
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+if TEST_XLA_FLAG not in os.environ.get("XLA_FLAGS", ""):  # the workers inherit it
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAG}".strip()
 configure("cpu")
 
 

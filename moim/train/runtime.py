@@ -14,6 +14,9 @@ import os
 import sys
 
 CPU_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+# the test suite's addition (tests/conftest.py; measured by benchmarks/bench_test_compile.py):
+# LLVM's optimisation off, for programs compiled once and run for seconds; never for training
+TEST_XLA_FLAG = "--xla_backend_optimization_level=0"
 _CUDA_PLUGINS = (
     "jax_cuda12_plugin",
     "jax_cuda13_plugin",
