@@ -32,10 +32,12 @@ _HIT = re.compile(r"Persistent compilation cache hit for 'jit_(\w+)'")
 
 class _Compiles(logging.Handler):
     """Collects JAX's compile log lines as (program, seconds, cache hit): a cache hit is
-    logged before the "Finished XLA compilation" line that then times the load."""
+    logged before the "Finished XLA compilation" line that then times the load. Compiles
+    shorter than ``min_s`` are left out."""
 
-    def __init__(self):
+    def __init__(self, min_s: float = 1.0):
         super().__init__(logging.DEBUG)
+        self.min_s = min_s
         self.events: list[dict] = []
 
     def emit(self, record):
@@ -47,7 +49,7 @@ class _Compiles(logging.Handler):
             last = self.events[-1] if self.events else None
             if last and last["cache_hit"] and last["program"] == name and last["s"] == 0.0:
                 last["s"] = secs
-            elif secs >= 1.0:
+            elif secs >= self.min_s:
                 self.events.append({"program": name, "s": secs, "cache_hit": False})
 
 

@@ -22,24 +22,12 @@ import sys
 import time
 from pathlib import Path
 
-from bench_compile_cache import _COMPILED  # JAX's "Finished XLA compilation" log line
+from bench_compile_cache import _Compiles  # JAX's compile log lines as (program, seconds)
 
 from moim.train.runtime import TEST_XLA_FLAG
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_FLAGS = ("", TEST_XLA_FLAG)
-
-
-class _Seconds(logging.Handler):
-    """Every XLA compile of the process as (program, seconds)."""
-
-    def __init__(self):
-        super().__init__(logging.DEBUG)
-        self.compiles: list[tuple[str, float]] = []
-
-    def emit(self, record):
-        if m := _COMPILED.search(record.getMessage()):
-            self.compiles.append((m.group(1), float(m.group(2))))
 
 
 def child() -> None:
@@ -60,7 +48,7 @@ def child() -> None:
 
     compat.install()
     jax.config.update("jax_log_compiles", True)
-    handler = _Seconds()
+    handler = _Compiles(min_s=0.0)  # every compile (no cache here, so no hits)
     logging.getLogger("jax").addHandler(handler)
     logging.getLogger("jax").setLevel(logging.DEBUG)
     overrides = [*TINY, "train.checkpoint_every=2048", "train.evals_per_segment=2"]
@@ -69,14 +57,15 @@ def child() -> None:
     with tempfile.TemporaryDirectory() as d:
         train(cfg, [_reference()], Path(d) / "run", progress=False)
     wall = time.time() - t0
-    largest = sorted(handler.compiles, key=lambda c: -c[1])[:4]
+    compiles = [(e["program"], e["s"]) for e in handler.events]
+    largest = sorted(compiles, key=lambda c: -c[1])[:4]
     print(
         json.dumps(
             {
                 "xla_flags": os.environ.get("XLA_FLAGS", ""),
                 "wall_s": round(wall, 1),
-                "compiles": len(handler.compiles),
-                "compile_s": round(sum(s for _, s in handler.compiles), 1),
+                "compiles": len(compiles),
+                "compile_s": round(sum(s for _, s in compiles), 1),
                 "largest": [[name, round(s, 1)] for name, s in largest],
             }
         )
