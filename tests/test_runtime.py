@@ -136,3 +136,22 @@ def test_the_compile_cache_is_bounded_so_processes_can_share_it(pytestconfig) ->
 
     assert jax.config.jax_compilation_cache_max_size == COMPILE_CACHE_MAX_BYTES
     assert jax.config.jax_compilation_cache_dir == pytestconfig.moim_jax_cache
+
+
+def test_the_machine_description_names_the_host_cpu() -> None:
+    """final.json's ``machine`` and the train line name the CPU model and cores: on CPU, XLA
+    generates code for the host, so timings and even results differ between hosts."""
+    import os
+
+    import jax
+
+    from moim.train.runtime import cpu_model, describe_machine, machine
+
+    info = machine()
+    assert info["backend"] == jax.default_backend() == "cpu"
+    assert info["jax"] == jax.__version__ and info["cpu_cores"] == os.cpu_count()
+    assert info["cpu"] == cpu_model() and info["cpu"] not in ("", "unknown")
+    line = describe_machine(info)
+    assert line.startswith("cpu (") and f"{os.cpu_count()} cores" in line and info["cpu"] in line
+    gpu = {**info, "backend": "gpu", "device": "NVIDIA H100 80GB HBM3", "device_count": 2}
+    assert describe_machine(gpu) == "gpu (NVIDIA H100 80GB HBM3 x2)"

@@ -131,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
     from moim import compat
     from moim.config import apply_overrides
     from moim.train.config import default_config, validate
+    from moim.train.runtime import describe_machine
     from moim.train.trainer import train
 
     compat.install()
@@ -158,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = apply_overrides(default_config(preset, backend), [*extra, *args.set])
     validate(cfg)
     print(
-        f"moim train: {preset} config, {backend} ({jax.devices()[0].device_kind}), "
+        f"moim train: {preset} config, {describe_machine()}, "
         f"{cfg.ppo.num_timesteps:,} env steps x {cfg.ppo.num_envs} envs -> {out}"
     )
     result = train(

@@ -155,3 +155,43 @@ def _backends_initialised() -> bool:
         return bool(getattr(xla_bridge, "_backends", {}))
     except Exception:
         return False
+
+
+def cpu_model() -> str:
+    """The host CPU's model name (Linux: /proc/cpuinfo), else what ``platform`` says."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.lower().startswith("model name") and ":" in line:
+                    return " ".join(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def machine() -> dict[str, object]:
+    """What ran a training, for its ``final.json`` and benchmark rows: JAX's backend, version
+    and first device, the host CPU's model and core count (timings and, on CPU, XLA's code
+    generation differ between hosts)."""
+    import jax
+
+    return {
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "device": jax.devices()[0].device_kind,
+        "device_count": jax.device_count(),
+        "cpu": cpu_model(),
+        "cpu_cores": os.cpu_count(),
+    }
+
+
+def describe_machine(info: dict[str, object] | None = None) -> str:
+    """One line for the console: ``cpu (AMD EPYC 7B13, 2 cores)`` or ``gpu (NVIDIA H100 80GB
+    HBM3)``."""
+    info = info or machine()
+    if info["backend"] == "cpu":
+        return f"cpu ({info['cpu']}, {info['cpu_cores']} cores)"
+    n = info["device_count"]
+    return f"{info['backend']} ({info['device']}{f' x{n}' if n != 1 else ''})"

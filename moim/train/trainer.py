@@ -6,7 +6,8 @@ file trained on as it was given, its SHA-256 and the motion it was made from),
 (``checkpoints/<env steps>/``, Brax's PPO format), ``wall_times.json`` (the training wall
 time to each checkpoint, summed over resumed calls) and the final ``policy.msgpack`` +
 ``policy.json``; ``final.json`` (full-clip evaluation) gives ``train_wall_time_s`` over all
-calls and ``call_wall_time_s`` of the last one.
+calls and ``call_wall_time_s`` of the last one, and ``machine`` what ran it (JAX backend and
+device, host CPU model and cores).
 
 Training runs in *segments* of ``train.checkpoint_every`` env steps: each segment is one
 ``ppo.train`` call started from the previous segment's checkpoint (parameters and
@@ -60,6 +61,7 @@ from moim.motion.reference import ReferenceMotion
 from moim.train.config import steps_per_update, validate
 from moim.train.policy_io import network_factory, save_policy
 from moim.train.run_log import RunLogger
+from moim.train.runtime import machine
 
 _CKPT_DONE = "ppo_network_config.json"  # written last by brax's checkpoint.save
 
@@ -641,6 +643,7 @@ def _train(
                 # all calls that trained this run's policy (resumes included); this call's
                 "train_wall_time_s": walls.get(step, base_wall + wall),
                 "call_wall_time_s": wall,
+                "machine": machine(),
                 **stop,
                 **result.final,
             },
