@@ -107,9 +107,12 @@ def main() -> int:
                 flush=True,
             )
     args.out.mkdir(parents=True, exist_ok=True)
+    from moim.train.runtime import machine
+
     summary = {
         "backend": jax.default_backend(),
         "device": jax.devices()[0].device_kind,
+        "machine": machine(),
         "rows": rows,
     }
     (args.out / "bench.json").write_text(json.dumps(summary, indent=2))

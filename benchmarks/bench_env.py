@@ -88,8 +88,10 @@ def main() -> int:
         configure("cpu")
     import jax
 
+    from moim.train.runtime import describe_machine
+
     print(
-        f"jax {jax.__version__} on {jax.devices()[0].device_kind}; "
+        f"jax {jax.__version__} on {describe_machine()}; "
         f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}"
     )
     rows = env_throughput(args.preset, args.batch, args.substeps, args.steps)

@@ -29,6 +29,7 @@ from moim.config import apply_overrides  # noqa: E402
 from moim.paths import SAMPLES_DIR  # noqa: E402
 from moim.pose import filtering, mapping  # noqa: E402
 from moim.pose.extract import default_config, extract_video, landmarks_to_motion  # noqa: E402
+from moim.train.runtime import cpu_model  # noqa: E402
 
 VIDEOS = ("slp_pose_test_video.mp4", "bodypose3d_cam0_test.mp4")
 WRIST = {"right": mapping.MP["r_wrist"], "left": mapping.MP["l_wrist"]}
@@ -148,7 +149,8 @@ def main() -> None:
     ap.add_argument("--speed-only", action="store_true", help="skip the quality part")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    out: dict = {"machine": "2-core CPU dev machine", "quality": [], "speed": []}
+    machine = f"{cpu_model()}, {os.cpu_count()} cores"
+    out: dict = {"machine": machine, "quality": [], "speed": []}
     for name in () if args.speed_only else VIDEOS:
         out["quality"].append(quality(SAMPLES_DIR / "videos" / name))
         print(json.dumps(out["quality"][-1]), flush=True)

@@ -143,15 +143,17 @@ def main() -> int:
         from moim.train.runtime import enable_compile_cache
 
         enable_compile_cache(args.compile_cache)
+    from moim.train.runtime import describe_machine, machine
+
     dev = jax.devices()[0]
     print(
-        f"jax {jax.__version__}, backend {jax.default_backend()} ({dev.device_kind}), "
-        f"moim backend defaults: {backend}",
+        f"jax {jax.__version__}, {describe_machine()}, moim backend defaults: {backend}",
         flush=True,
     )
     summary: dict = {
         "device": dev.device_kind,
         "jax": jax.__version__,
+        "machine": machine(),
         "preset": args.preset,
         "compile_cache": args.compile_cache,
     }
