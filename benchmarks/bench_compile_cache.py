@@ -109,12 +109,7 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     from moim.train.runtime import machine
 
-    summary = {
-        "backend": jax.default_backend(),
-        "device": jax.devices()[0].device_kind,
-        "machine": machine(),
-        "rows": rows,
-    }
+    summary = {**machine(), "rows": rows}  # jax, backend, device, host CPU
     (args.out / "bench.json").write_text(json.dumps(summary, indent=2))
     print(f"summary -> {args.out / 'bench.json'}")
     return 0

@@ -145,15 +145,12 @@ def main() -> int:
         enable_compile_cache(args.compile_cache)
     from moim.train.runtime import describe_machine, machine
 
-    dev = jax.devices()[0]
     print(
         f"jax {jax.__version__}, {describe_machine()}, moim backend defaults: {backend}",
         flush=True,
     )
     summary: dict = {
-        "device": dev.device_kind,
-        "jax": jax.__version__,
-        "machine": machine(),
+        **machine(),  # jax, backend, device, host CPU
         "preset": args.preset,
         "compile_cache": args.compile_cache,
     }

@@ -158,8 +158,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         cfg = apply_overrides(default_config(preset, backend), [*extra, *args.set])
     validate(cfg)
+    # moim's defaults follow --backend; JAX may still run elsewhere (--backend cpu on a GPU host)
+    defaults = "" if jax.default_backend() == backend else f" with {backend} defaults"
     print(
-        f"moim train: {preset} config, {describe_machine()}, "
+        f"moim train: {preset} config, {describe_machine()}{defaults}, "
         f"{cfg.ppo.num_timesteps:,} env steps x {cfg.ppo.num_envs} envs -> {out}"
     )
     result = train(
