@@ -151,6 +151,7 @@ def test_the_machine_description_names_the_host_cpu() -> None:
     assert info["backend"] == jax.default_backend() == "cpu"
     assert info["jax"] == jax.__version__ and info["cpu_cores"] == os.cpu_count()
     assert info["cpu"] == cpu_model() and info["cpu"] not in ("", "unknown")
+    assert info["xla_flags"] == os.environ.get("XLA_FLAGS", "")
     line = describe_machine(info)
     assert line.startswith("cpu (") and f"{os.cpu_count()} cores" in line and info["cpu"] in line
     gpu = {**info, "backend": "gpu", "device": "NVIDIA H100 80GB HBM3", "device_count": 2}

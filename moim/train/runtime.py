@@ -173,8 +173,9 @@ def cpu_model() -> str:
 
 def machine() -> dict[str, object]:
     """What ran a training, for its ``final.json`` and benchmark rows: JAX's backend, version
-    and first device, the host CPU's model and core count (timings and, on CPU, XLA's code
-    generation differ between hosts)."""
+    and first device, the host CPU's model and core count, and ``XLA_FLAGS`` (timings and, on
+    CPU, XLA's code generation differ between hosts and flags: capping the instruction set
+    with ``--xla_cpu_max_isa=AVX2`` changed the `make demo` policy's error, BENCHMARKS.md)."""
     import jax
 
     return {
@@ -184,6 +185,7 @@ def machine() -> dict[str, object]:
         "device_count": jax.device_count(),
         "cpu": cpu_model(),
         "cpu_cores": os.cpu_count(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
 
 
