@@ -7,7 +7,7 @@ file trained on as it was given, its SHA-256 and the motion it was made from),
 time to each checkpoint, summed over resumed calls) and the final ``policy.msgpack`` +
 ``policy.json``; ``final.json`` (full-clip evaluation) gives ``train_wall_time_s`` over all
 calls and ``call_wall_time_s`` of the last one, and ``machine`` what ran it (JAX backend and
-device, host CPU model and cores).
+device, host CPU model and cores, ``XLA_FLAGS``).
 
 Training runs in *segments* of ``train.checkpoint_every`` env steps: each segment is one
 ``ppo.train`` call started from the previous segment's checkpoint (parameters and
