@@ -20,7 +20,7 @@ help:
 	@echo "make train      python -m moim.train (defaults: bundled sample, GPU if present)"
 	@echo "make eval       python -m moim.eval (defaults: shipped policy, bundled sample)"
 	@echo "make lint       ruff check + ruff format --check + pyright"
-	@echo "make assets-check  the shipped iiwa MJCF matches a fresh conversion of its URDF"
+	@echo "make assets-check  the shipped MJCFs (iiwa, Panda, iiwa + gripper) match a fresh conversion"
 	@echo "make bench      the CPU benchmarks (numbers go to BENCHMARKS.md)"
 	@echo "make generalisation  train on 3 motions, evaluate on 6 unseen ones (BENCHMARKS.md)"
 	@echo "make ablations  execute experiments/reward_ablations.ipynb"
@@ -81,6 +81,8 @@ lint: setup
 
 assets-check: setup
 	$(BIN)/python tools/convert_iiwa_urdf.py --check
+	$(BIN)/python tools/convert_panda_urdf.py --check
+	$(BIN)/python tools/convert_iiwa_gripper.py --check
 
 bench: setup
 	$(BIN)/python benchmarks/bench_retarget.py

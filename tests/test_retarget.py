@@ -91,21 +91,21 @@ def test_faithful_mode_within_limits_and_one_row_per_control_step(sample, spec):
 # --- improved mode -----------------------------------------------------------------------
 
 
-def _synthetic_motion(spec, q_star: np.ndarray, fps: float) -> HumanMotion:
-    """A human-like arm (other lengths, yawed, offset) whose robot mapping is FK(q*)."""
-    sites = Kinematics(spec).sites(q_star)  # (T, 4, 3): shoulder, elbow, wrist, ee
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _human_arm(upper: np.ndarray, fore: np.ndarray, fps: float) -> HumanMotion:
+    """A human arm (other lengths, yawed, offset) whose upper arm and forearm point along
+    the (T, 3) robot-frame directions ``upper`` and ``fore``."""
     yaw = np.deg2rad(30.0)
     fwd, up = np.array([np.cos(yaw), np.sin(yaw), 0.0]), np.array([0.0, 0.0, 1.0])
     right = np.cross(fwd, up)
     m = np.stack([fwd, up, right], axis=1)  # robot x, y, z -> human forward, up, right
     thorax = np.array([0.5, -0.2, 1.3])
-
-    def unit(v):
-        return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-    shoulder = np.broadcast_to(thorax + 0.18 * right, (len(q_star), 3))
-    elbow = shoulder + 0.30 * unit(sites[:, 1] - sites[:, 0]) @ m.T
-    wrist = elbow + 0.25 * unit(sites[:, 2] - sites[:, 1]) @ m.T
+    shoulder = np.broadcast_to(thorax + 0.18 * right, (len(upper), 3))
+    elbow = shoulder + 0.30 * _unit(upper) @ m.T
+    wrist = elbow + 0.25 * _unit(fore) @ m.T
     pts = np.stack([np.broadcast_to(thorax, shoulder.shape), shoulder, elbow, wrist], axis=1)
     return HumanMotion(
         points=pts,
@@ -117,12 +117,21 @@ def _synthetic_motion(spec, q_star: np.ndarray, fps: float) -> HumanMotion:
     )
 
 
-def _smooth_q(spec, n: int, fps: float, seed: int = 0) -> np.ndarray:
+def _synthetic_motion(spec, q_star: np.ndarray, fps: float) -> HumanMotion:
+    """A human-like arm (other lengths, yawed, offset) whose robot mapping is FK(q*)."""
+    sites = Kinematics(spec).sites(q_star)  # (T, 4, 3): shoulder, elbow, wrist, ee
+    return _human_arm(sites[:, 1] - sites[:, 0], sites[:, 2] - sites[:, 1], fps)
+
+
+def _smooth_q(
+    spec, n: int, fps: float, seed: int = 0, centre=(0.3, 1.0, 0.0, 1.1), rest=None
+) -> np.ndarray:
+    """Joints 1-4 swing smoothly about ``centre`` [rad]; joints 5-7 hold ``rest`` (default 0)."""
     rng = np.random.default_rng(seed)
     t = np.arange(n) / fps
-    centre = np.array([0.3, 1.0, 0.0, 1.1])
+    centre = np.asarray(centre, float)
     amp = np.array([0.5, 0.35, 0.5, 0.45])
-    q = np.zeros((n, 7))
+    q = np.zeros((n, 7)) if rest is None else np.tile(rest, (n, 1)).astype(float)
     for j in range(4):
         f, ph = rng.uniform(0.1, 0.25, 2), rng.uniform(0, 2 * np.pi, 2)
         q[:, j] = centre[j] + amp[j] * 0.5 * (

@@ -106,6 +106,7 @@ def test_output_is_input_refused(tmp_path, clip, capsys):
         (["ik.first_frame_iters=-1"], "ik.first_frame_iters must be an integer >= 1"),
         (["ik.wrist_cost=0"], "ik.wrist_cost must be a number > 0"),
         (["ik.damping=-1"], "ik.damping must be a number >= 0"),
+        (["ik.branch_restart_tol_m=-0.1"], "ik.branch_restart_tol_m must be a number >= 0"),
         (["smoothing.order=0"], "smoothing.order must be an integer >= 1"),
         (["quality.converged_tol_m=0"], "quality.converged_tol_m must be a number > 0"),
         (["gaps.max_gap_s=-1"], "gaps.max_gap_s must be a number >= 0"),

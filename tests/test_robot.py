@@ -1,4 +1,5 @@
-"""The iiwa assets: models compile, joints/limits/sites as described, FK matches the URDF."""
+"""The iiwa assets: models compile, joints/limits/sites as described, FK matches the URDF
+(the Panda's FK and converter too; the rest of the second arm: ``test_second_robot.py``)."""
 
 from __future__ import annotations
 
@@ -80,14 +81,15 @@ def test_zero_pose_fk_matches_the_urdf_link_offsets(spec):
     assert np.isclose(np.linalg.norm(sites[3] - sites[2]), lengths["wrist_to_flange"])
 
 
-def _urdf_fk(q: np.ndarray) -> np.ndarray:
-    """Chain the URDF joint origins by hand: positions (7, 3) of the joint frames."""
+def _urdf_fk(q: np.ndarray, urdf: str) -> np.ndarray:
+    """Chain the URDF's revolute joint origins by hand: positions (7, 3) of the joint frames."""
     import pybullet_data
 
-    root = ET.parse(f"{pybullet_data.getDataPath()}/kuka_iiwa/model.urdf").getroot()
+    root = ET.parse(f"{pybullet_data.getDataPath()}/{urdf}").getroot()
+    joints = [j for j in root.findall("joint") if j.get("type") == "revolute"]
     T = np.eye(4)
     out = []
-    for qi, j in zip(q, root.findall("joint"), strict=True):
+    for qi, j in zip(q, joints, strict=True):
         o = j.find("origin")
         step = np.eye(4)
         step[:3, :3] = Rotation.from_euler(
@@ -102,16 +104,21 @@ def _urdf_fk(q: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def test_fk_matches_the_urdf_at_random_poses(spec):
+@pytest.mark.parametrize(
+    "robot, urdf", [("iiwa14", "kuka_iiwa/model.urdf"), ("panda", "franka_panda/panda.urdf")]
+)
+def test_fk_matches_the_urdf_at_random_poses(robot, urdf):
     pytest.importorskip("pybullet_data")
+    arm = get_robot(robot)
     rng = np.random.default_rng(0)
-    kin = Kinematics(spec)
+    kin = Kinematics(arm)
     for _ in range(5):
-        q = rng.uniform(spec.joint_limits[:, 0], spec.joint_limits[:, 1])
-        np.testing.assert_allclose(kin.links(q)[0], _urdf_fk(q), atol=1e-9)
+        q = rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1])
+        np.testing.assert_allclose(kin.links(q)[0], _urdf_fk(q, urdf), atol=1e-9)
 
 
-def test_committed_assets_match_the_converter():
+@pytest.mark.parametrize("tool", ["convert_iiwa_urdf.py", "convert_panda_urdf.py"])
+def test_committed_assets_match_the_converter(tool):
     pytest.importorskip("pybullet_data")
     import subprocess
     import sys
@@ -119,7 +126,7 @@ def test_committed_assets_match_the_converter():
     from moim.paths import REPO_ROOT
 
     out = subprocess.run(
-        [sys.executable, "tools/convert_iiwa_urdf.py", "--check"],
+        [sys.executable, f"tools/{tool}", "--check"],
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
@@ -140,8 +147,8 @@ def test_servos_hold_the_arm_against_gravity(spec):
 
 
 def test_unknown_robot_lists_the_known_ones():
-    with pytest.raises(UnknownNameError, match="iiwa14"):
-        get_robot("panda")
+    with pytest.raises(UnknownNameError, match="iiwa14.*panda"):
+        get_robot("ur5e")
     assert "iiwa14" in available_robots()
 
 

@@ -6,10 +6,10 @@ Usage (from the repo root, with the ``dev`` extra installed, which brings ``pybu
     python tools/convert_iiwa_gripper.py --check    # exit 1 if the committed files differ
 
 The arm is exactly the one ``tools/convert_iiwa_urdf.py`` makes from
-``pybullet_data/kuka_iiwa/model.urdf`` (its functions are imported, that file is not
-changed): same bodies, joints ``joint1..7``, actuators ``actuator1..7`` and sites. The gripper
-is a parallel-jaw gripper built here from primitive geoms, sized after the two-finger gripper
-of ``pybullet_data/kuka_iiwa/kuka_with_gripper2.sdf`` (palm box 0.05 x 0.05 m section, fingers
+``pybullet_data/kuka_iiwa/model.urdf`` (its functions are imported): same bodies, joints
+``joint1..7``, actuators ``actuator1..7`` and sites. The gripper is a parallel-jaw gripper
+built here from primitive geoms, sized after the two-finger gripper of
+``pybullet_data/kuka_iiwa/kuka_with_gripper2.sdf`` (palm box 0.05 x 0.05 m section, fingers
 0.08 m long there); every choice is listed in ``assets/iiwa_gripper_mjcf/README.md``.
 """
 
@@ -391,8 +391,7 @@ def generate(out: Path) -> None:
     import pybullet_data
 
     src = Path(pybullet_data.getDataPath()) / "kuka_iiwa"
-    urdf = arm.parse_urdf(src / "model.urdf")
-    arm.URDF_RANGES[:] = [j["range"] for j in urdf["joints"]]
+    urdf = arm.parse_urdf()
     out.mkdir(parents=True, exist_ok=True)
     (out / "meshes").mkdir(exist_ok=True)
     for n in range(8):

@@ -213,7 +213,9 @@ def retarget_improved(
     if tm.auto_time_scale:
         probe = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=False)
         ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(probe.iterations.sum())
-        peak = np.percentile(np.abs(np.diff(probe.q, axis=0)), tm.speed_percentile, axis=0) / dt
+        # a restart's jump onto the mirrored elbow branch is not a speed of the motion
+        steps = np.delete(np.abs(np.diff(probe.q, axis=0)), probe.restarts - 1, axis=0)
+        peak = np.percentile(steps, tm.speed_percentile, axis=0) / dt
         probe_scale = scale
         scale = scale * timing.required_time_scale(
             peak, spec.velocity_limits, tm.speed_margin, tm.max_time_scale / scale
@@ -265,6 +267,7 @@ def retarget_improved(
             "time_scale_probe": probe_scale,
             "elbow_error_m": quality._stats(np.linalg.norm(sites[:, 1] - human[:, 2], axis=1)),
             "ik_iterations_mean": float(sol.iterations.mean()),
+            "branch_restarts": int(sol.restarts.size),
             "ik_limit_violation_before_clip_rad": raw_violation,
             "reach_tol_m": reach_tol,
             "lateral_from": "other shoulder" if other is not None else "thorax",

@@ -31,7 +31,9 @@ Definitions (``q`` (T, J) [rad] at ``dt`` [s] per row, finite differences betwee
   one row. ``elbow_sign_changes``: every sign change of joint 4 between states with
   ``|q4| > 0.2`` rad (continuous passes through the straight arm included; informative).
   ``jumps``: rows where ``|q[t+1] - q[t]|`` over joints 1-6 exceeds ``jump_rad`` (the
-  study's own gap criterion).
+  study's own gap criterion). ``branch_restarts`` (improved mode): how often an arm whose
+  elbow bends one way only moved onto its mirrored elbow branch
+  (:meth:`moim.retarget.ik_improved.ArmIK.solve_path`); printed when not 0.
 """
 
 from __future__ import annotations
@@ -182,8 +184,11 @@ def format_report(rep: dict[str, Any]) -> str:
             f"reachable rows       {100 * rep['reachable_fraction']:.1f} %  wrist error there: "
             f"mean {f(r['mean'])}  p95 {f(r['p95'])}  max {f(r['max'])}"
         )
-    lines.append(
+    flips = (
         f"elbow flips {rep['elbow_flips']}  jumps {rep['jumps']}  "
         f"(joint-4 sign changes through the straight arm: {rep['elbow_sign_changes']})"
     )
+    if rep.get("branch_restarts"):
+        flips += f"  branch restarts {rep['branch_restarts']} (one-sided elbow)"
+    lines.append(flips)
     return "\n".join(lines)

@@ -123,6 +123,11 @@ def improved_config() -> ConfigDict:
             "velocity_limits": True,  # |q[t] - q[t-1]| <= v_max * dt enforced in the QP
             "first_frame_iters": 300,
             "first_frame_cost_tol": 1e-5,  # [cost m^2]: solutions this close count as ties
+            # Arms whose elbow bends one way only (joint 4's range on one side of 0, e.g. the
+            # Panda) cannot pass through the straight arm onto the mirrored elbow branch: when
+            # the tracked pose misses the wrist by more than this [m], the IK restarts from
+            # the mirrored branches and moves there at the joint speed limits (0: never).
+            "branch_restart_tol_m": 0.02,
             # Reachability check for frames the tracking IK misses by more than
             # quality.converged_tol_m: wrist-only multi-start IK, position limits only.
             "reach_seeds": 6,
@@ -346,6 +351,7 @@ def validate(cfg: ConfigDict) -> None:
             "ik.task_lm_damping",
             "ik.step_tol_rad",
             "ik.first_frame_cost_tol",
+            "ik.branch_restart_tol_m",
         )
         _int_at_least(cfg, 0, "ik.reach_seeds")
         _int_at_least(cfg, 1, "ik.reach_iters")
