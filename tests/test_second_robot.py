@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_retarget import _human_arm, _smooth_q, _synthetic_motion, _unit
+from test_retarget import FAST, _human_arm, _smooth_q, _synthetic_motion, _unit
 
 from moim.envs import default_config, make_env
 from moim.motion.human import HumanMotion
@@ -24,8 +24,6 @@ from moim.retarget.ik_improved import SEEDS, seeds_for, shortest_shoulder_wrist
 from moim.retarget.settings import supported_robots
 from moim.robots import available_robots, get_robot
 from moim.robots.kinematics import Kinematics
-
-FAST = {"quality.compare_unsmoothed": False}
 
 
 @pytest.fixture(scope="module")

@@ -54,28 +54,5 @@ IIWA = urdf_arm.ArmSource(
 )
 
 
-def fmt(v) -> str:
-    return urdf_arm.fmt(v)
-
-
-def parse_urdf() -> dict:
-    return urdf_arm.parse_urdf(IIWA)
-
-
-def robot_xml(urdf: dict, *, primitive: bool):
-    return urdf_arm.robot_xml(IIWA, urdf, primitive=primitive)
-
-
-def scene_xml():
-    return urdf_arm.scene_xml(IIWA)
-
-
-def ghost_scene_xml(urdf: dict):
-    return urdf_arm.ghost_scene_xml(IIWA, urdf)
-
-
-write_xml = urdf_arm.write_xml
-
-
 if __name__ == "__main__":
     sys.exit(urdf_arm.main(IIWA, __doc__))

@@ -47,6 +47,7 @@ from moim.retarget.ik_faithful import PointIK
 from moim.retarget.limits import FrameVelocityLimit
 from moim.retarget.tasks import NullSpacePostureTask, PositionTask
 from moim.robots import RobotSpec
+from moim.robots.kinematics import Kinematics
 
 # Frame-0 seeds: (q1, q2, q4) combinations, other joints 0 [rad]; each robot clips them into
 # its joint limits (:func:`seeds_for`).
@@ -62,11 +63,15 @@ SEEDS = np.array(
 SEED_MARGIN = 0.05
 
 
+def _inner_limits(spec: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(J,) lower and upper joint limits [rad] less :data:`SEED_MARGIN`, for start poses."""
+    return spec.joint_limits[:, 0] + SEED_MARGIN, spec.joint_limits[:, 1] - SEED_MARGIN
+
+
 def seeds_for(spec: RobotSpec) -> np.ndarray:
     """:data:`SEEDS` clipped into ``spec``'s joint limits (less :data:`SEED_MARGIN`), repeats
     dropped; on the iiwa all seeds lie inside and are unchanged."""
-    lo, hi = spec.joint_limits[:, 0] + SEED_MARGIN, spec.joint_limits[:, 1] - SEED_MARGIN
-    clipped = np.clip(SEEDS, lo, hi)
+    clipped = np.clip(SEEDS, *_inner_limits(spec))
     _, first = np.unique(clipped, axis=0, return_index=True)
     return clipped[np.sort(first)]
 
@@ -81,8 +86,6 @@ def shortest_shoulder_wrist(spec: RobotSpec, samples: int = 721) -> float:
     """The least shoulder-wrist site distance [m] the arm can take: joint 4 over its range,
     the other joints at their range centres (with axes 1-3 through the shoulder site and the
     wrist site on axis 5, as on the iiwa and the Panda, only joint 4 changes the distance)."""
-    from moim.robots.kinematics import Kinematics
-
     centre, _ = limit_centre_and_half_range(spec)
     q = np.tile(centre, (samples, 1))
     q[:, 3] = np.linspace(spec.joint_limits[3, 0], spec.joint_limits[3, 1], samples)
@@ -104,7 +107,7 @@ def mirrored_branches(spec: RobotSpec, q: np.ndarray, bend: float = 0.3) -> list
     bent ``bend`` rad into its range so that the IK can leave the straight arm; all is clipped
     into the joint limits (less :data:`SEED_MARGIN`).
     """
-    lo, hi = spec.joint_limits[:, 0] + SEED_MARGIN, spec.joint_limits[:, 1] - SEED_MARGIN
+    lo, hi = _inner_limits(spec)
     bends_negative = spec.joint_limits[3, 1] <= 0.0
     a, b = q.copy(), q.copy()
     a[2] += -np.pi if a[2] > 0 else np.pi
@@ -247,34 +250,28 @@ class ArmIK:
         shadow = None  # the pose on the new branch the arm is moving to
         for t in range(1, n):
             if shadow is not None:
-                shadow, it = self.solve_frame(
+                shadow, iters[t] = self.solve_frame(
                     shadow, wrist[t], elbow[t], None, self.ik["max_iters"]
                 )
+            else:
+                prev = q[t - 1] if velocity_limits else None
+                q[t], iters[t] = self.solve_frame(
+                    q[t - 1], wrist[t], elbow[t], prev, self.ik["max_iters"]
+                )
+                tol = self.ik["branch_restart_tol_m"]
+                if check and np.linalg.norm(self._wrist_pos() - wrist[t]) > tol:
+                    goal, it = self._restart(q[t - 1], wrist[t], elbow[t])
+                    iters[t] += it
+                    if goal is not None:
+                        restarts.append(t)
+                        if velocity_limits:
+                            shadow = goal  # moved to from this frame on, below
+                        else:
+                            q[t] = goal
+            if shadow is not None:  # one step toward the new branch at the speed limits
                 q[t] = q[t - 1] + np.clip(shadow - q[t - 1], -step_max, step_max)
-                iters[t] = it
                 if np.abs(shadow - q[t]).max() < 1e-9:
                     shadow = None
-                continue
-            prev = q[t - 1] if velocity_limits else None
-            q[t], iters[t] = self.solve_frame(
-                q[t - 1], wrist[t], elbow[t], prev, self.ik["max_iters"]
-            )
-            if (
-                not check
-                or np.linalg.norm(self._wrist_pos() - wrist[t]) <= self.ik["branch_restart_tol_m"]
-            ):
-                continue
-            goal, it = self._restart(q[t - 1], wrist[t], elbow[t])
-            iters[t] += it
-            if goal is None:
-                continue
-            restarts.append(t)
-            if not velocity_limits:
-                q[t] = goal
-                continue
-            q[t] = q[t - 1] + np.clip(goal - q[t - 1], -step_max, step_max)
-            if np.abs(goal - q[t]).max() >= 1e-9:
-                shadow = goal
         self.window.set_previous(None)
         return PathSolution(q, iters, np.array(restarts, dtype=int))
 
