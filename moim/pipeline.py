@@ -1,6 +1,6 @@
 """One command from a video or motion file to an evaluated, imitating robot.
 
-``moim run INPUT [--arm right|left] [--out DIR]`` runs the stages into one folder::
+``moim run INPUT [--arm right|left] [--robot NAME] [--out DIR]`` runs the stages into one folder::
 
     DIR/motion.npz      HumanMotion (moim extract for videos, the loaders otherwise)
     DIR/reference.npz   ReferenceMotion (moim retarget)
@@ -38,6 +38,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", choices=("right", "left"), default="right")
     p.add_argument("--out", type=Path, help="output folder (default: out/<input name>)")
     p.add_argument("--format", help="motion format for non-video input (default: detected)")
+    p.add_argument(
+        "--robot",
+        default="iiwa14",
+        help="robot to retarget onto and train (a folder of assets/, by its robot.json name; "
+        "default iiwa14)",
+    )
     p.add_argument(
         "--mode",
         choices=("improved", "faithful"),
@@ -138,15 +144,24 @@ def check_options(args: argparse.Namespace, backend: str, out: Path) -> None:
     if not args.video_seconds > 0:  # NaN too
         raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
     try:
-        rcfg = make_config(args.mode, overrides=args.retarget_set)
+        make_config(args.mode, args.robot)
+    except UnknownNameError as e:
+        raise UnknownNameError("robot (--robot)", e.name, e.known) from None
+    except ConfigError as e:
+        raise ConfigError(f"--robot: {e}") from None
+    try:
+        rcfg = make_config(args.mode, args.robot, overrides=args.retarget_set)
     except ConfigError as e:
         raise ConfigError(f"--retarget-set: {e}") from None
     from moim.envs.config import control_dt
     from moim.robots import get_robot
+    from moim.train.cli import names_env_robot
     from moim.train.config import default_config
 
+    # the train stage trains on the reference's robot unless --train-set names env.robot
+    follow = [] if names_env_robot(args.train_set) else [f"env.robot={rcfg.robot}"]
     try:
-        tcfg = default_config(args.config, backend, args.train_set)
+        tcfg = default_config(args.config, backend, [*follow, *args.train_set])
     except ConfigError as e:
         raise ConfigError(f"--train-set: {e}") from None
     env = tcfg.env
@@ -156,7 +171,8 @@ def check_options(args: argparse.Namespace, backend: str, out: Path) -> None:
         raise UnknownNameError("robot (--train-set env.robot)", e.name, e.known) from None
     if env.robot != rcfg.robot:
         raise ConfigError(
-            f"--train-set env.robot={env.robot} but retargeting makes {rcfg.robot!r} references"
+            f"--train-set env.robot={env.robot} but --robot {rcfg.robot} makes "
+            f"{rcfg.robot!r} references"
         )
     dt, ctrl = float(rcfg.timing.dt), control_dt(env)
     if abs(dt - ctrl) > 1e-6 * ctrl and not env.reference.resample:
@@ -220,7 +236,12 @@ def _run_stages(args: argparse.Namespace, backend: str, out: Path) -> int:
         log.record("motion", key)
 
     ref_path = out / "reference.npz"
-    key = {"motion": file_digest(motion_path), "mode": args.mode, "set": args.retarget_set}
+    key = {
+        "motion": file_digest(motion_path),
+        "mode": args.mode,
+        "robot": args.robot,
+        "set": args.retarget_set,
+    }
     if log.fresh("reference", key, ref_path):
         print(f"[2/4] reference: cached {ref_path}")
     else:
@@ -230,7 +251,10 @@ def _run_stages(args: argparse.Namespace, backend: str, out: Path) -> int:
         from moim.retarget.quality import format_report
 
         ref = retarget(
-            HumanMotion.load(motion_path), mode=args.mode, overrides=args.retarget_set or None
+            HumanMotion.load(motion_path),
+            mode=args.mode,
+            robot=args.robot,
+            overrides=args.retarget_set or None,
         )
         print(format_report(ref.quality))
         ref.save(ref_path)

@@ -31,6 +31,8 @@ def pytest_configure(config):
         config.moim_jax_cache = worker["moim_jax_cache"]
     else:
         config.moim_jax_cache = tempfile.mkdtemp(prefix="moim-jax-cache-")
+    # the commands a test runs in-process (moim train) enable the cache again: the same one
+    os.environ["MOIM_JAX_CACHE"] = config.moim_jax_cache
     enable_compile_cache(config.moim_jax_cache)
 
 

@@ -46,6 +46,11 @@ OPTION_ERRORS = [
     (["--retarget-set", "nosuch=1"], "--retarget-set: unknown config key 'nosuch'"),
     (["--mode", "faithful"], "--mode faithful makes references at dt 0.0833333 s"),
     (["--format", "nope"], "unknown motion format (--format) 'nope'"),
+    (["--robot", "nosuch"], "unknown robot (--robot) 'nosuch'"),
+    (["--robot", "iiwa14_gripper"], "--robot: robot 'iiwa14_gripper' (--robot) cannot be"),
+    (["--robot", "panda", "--mode", "faithful"], "--robot: robot 'panda' has no 'study' link"),
+    (["--robot", "panda", "--train-set", "env.robot=iiwa14"], "but --robot panda makes 'panda'"),
+    (["--retarget-set", "robot=panda"], "set 'robot' with the robot argument (--robot)"),
 ]
 
 

@@ -17,8 +17,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 from test_retarget import FAST, _human_arm, _smooth_q, _synthetic_motion, _unit
 
+from moim.cli import main as moim_main
 from moim.envs import default_config, make_env
 from moim.motion.human import HumanMotion
+from moim.paths import SAMPLES_DIR
 from moim.retarget import retarget
 from moim.retarget.ik_improved import SEEDS, seeds_for, shortest_shoulder_wrist
 from moim.retarget.settings import supported_robots
@@ -144,6 +146,32 @@ def _through_the_straight_arm(fps: float) -> HumanMotion:
     normal = _unit(np.cross(upper[0], [0.0, 0.0, 1.0]))
     fore = Rotation.from_rotvec(bend[:, None] * normal).apply(upper)
     return _human_arm(upper, fore, fps)
+
+
+def test_training_takes_the_robot_its_references_were_made_for(panda_reference, tmp_path, capsys):
+    """No --set env.robot: a Panda reference trains the Panda; naming another robot, or
+    mixing robots, is an error naming the files, before any run folder exists."""
+    _, ref = panda_reference
+    path = tmp_path / "panda_ref.npz"
+    ref.save(path)
+    run = tmp_path / "run"
+
+    def train(*argv):
+        rc = moim_main(["train", "--quiet", "--out", str(run), "--reference", *map(str, argv)])
+        out, err = capsys.readouterr()
+        assert rc == 2 and not run.exists() and "Traceback" not in err
+        return out, err
+
+    # a 16 ms control dt: the dt check, after the robot check, names the file
+    out, err = train(path, "--set", "env.substeps=4")
+    assert "env.robot=panda, the robot the references were made for" in out
+    assert f"{path}: reference dt 0.02 s differs from the env control dt 0.016 s" in err
+    _, err = train(path, "--set", "env.robot=iiwa14")
+    assert f"{path}: reference is for robot 'panda', the env simulates 'iiwa14'" in err
+    iiwa = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
+    _, err = train(path, iiwa)
+    assert "--reference: the files were made for different robots: panda_ref.npz (panda), " in err
+    assert "sample_video_reference_improved.npz (iiwa14); a policy drives one robot" in err
 
 
 @pytest.mark.parametrize("restart_tol", [0.02, 0.0])

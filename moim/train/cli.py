@@ -8,6 +8,10 @@ video), on the GPU when there is one, into runs/<config>-<date>. Examples:
     python -m moim.train --out runs/study --resume     # continue it from its last checkpoint
     python -m moim.train --out runs/study --resume --set ppo.num_timesteps=40000000  # lengthen
     python -m moim.train --config grasp     # imitate-and-grasp on the bundled box lift
+    python -m moim.train --reference panda_ref.npz   # trains on the robot the file was made for
+
+A new imitation run trains on the robot its references were made for (``moim retarget
+--robot``), unless ``--set env.robot=NAME`` names one; the grasp preset keeps its gripper robot.
 """
 
 from __future__ import annotations
@@ -91,6 +95,32 @@ def default_references(preset: str = "improved") -> tuple[list, list[str]]:
     return [load_reference(bundled_reference(preset))], []
 
 
+def names_env_robot(overrides: list[str]) -> bool:
+    """True when ``--set`` overrides name ``env.robot``."""
+    return any(o.split("=", 1)[0].strip() == "env.robot" for o in overrides)
+
+
+def robot_of_references(refs: list, paths: list, overrides: list[str]) -> str | None:
+    """The robot a new imitation run trains on when ``overrides`` (``--set``) do not name
+    ``env.robot``: the one robot the references were made for. None when ``--set`` names it
+    (a reference for another robot is then an error naming its file); a ConfigError naming
+    the files when they were made for different robots (one policy drives one robot)."""
+    from moim.errors import ConfigError
+
+    if names_env_robot(overrides):
+        return None
+    robots = {ref.robot for ref in refs}
+    if len(robots) > 1:
+        made = ", ".join(
+            f"{Path(p).name} ({ref.robot})" for ref, p in zip(refs, paths, strict=True)
+        )
+        raise ConfigError(
+            f"--reference: the files were made for different robots: {made}; a policy drives "
+            "one robot, so train one run per robot (or retarget them all with the same --robot)"
+        )
+    return robots.pop()
+
+
 def _resumed_config(args: argparse.Namespace):
     """The saved config of the run a ``--resume`` continues."""
     import json
@@ -146,6 +176,11 @@ def run(args: argparse.Namespace) -> int:
     ref_paths = list(args.reference) if args.reference else [bundled_reference(preset)]
     if args.reference:
         refs, extra = [load_reference(r) for r in args.reference], []
+        robot = robot_of_references(refs, ref_paths, args.set) if preset != "grasp" else None
+        if saved is None and robot is not None:
+            extra = [f"env.robot={robot}"]
+            if robot != default_config(preset, backend).env.robot:
+                print(f"moim train: env.robot={robot}, the robot the references were made for")
     else:
         refs, extra = default_references(preset)
         print(
