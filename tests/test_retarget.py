@@ -13,7 +13,7 @@ from moim.paths import SAMPLES_DIR
 from moim.retarget import default_config, retarget
 from moim.retarget.base_matching import base_match
 from moim.retarget.densify import fill_gaps, interpolate_jumps
-from moim.retarget.quality import elbow_flips, quality_report
+from moim.retarget.quality import elbow_flips, format_report, quality_report
 from moim.retarget.rescale import rescale_chain
 from moim.robots import get_robot
 from moim.robots.kinematics import Kinematics
@@ -209,6 +209,65 @@ def test_improved_on_real_sample_quality(sample):
     )
     assert 0.8 < q["amplitude_kept_mean"] < 1.2
     assert ref.dt == 0.02 and np.allclose(np.diff(ref.source_time), 0.02 / q["time_scale"])
+
+
+def test_warped_time_grid_plays_each_stretch_at_its_slow_down_and_holds():
+    from moim.retarget import timing
+
+    dt = 0.02
+    st, slow = timing.warped_time_grid([0.0], [3.0], 2.0, dt)
+    np.testing.assert_allclose(st, timing.time_grid(101, 50.0, dt, 3.0), atol=1e-12)
+    assert np.allclose(slow, 3.0)
+    # real time for a second, then 4x slower: 50 + 200 rows
+    st, slow = timing.warped_time_grid([0.0, 1.0, 1.0 + 1e-9, 2.0], [1.0, 1.0, 4.0, 4.0], 2.0, dt)
+    assert len(st) == 251 and np.isclose(st[-1], 2.0)
+    np.testing.assert_allclose(np.diff(st[:50]), dt)
+    np.testing.assert_allclose(np.diff(st[60:]), dt / 4)
+    # a 0.5 s hold at source time 1.0: the source stands still for 25 rows
+    st, _ = timing.warped_time_grid([0.0], [1.0], 2.0, dt, holds=[(1.0, 0.5)])
+    assert len(st) == 126 and np.isclose(st[-1], 2.0)
+    assert 25 <= np.sum(np.abs(st - 1.0) < 1e-5) <= 26
+
+
+def test_local_time_grid_slows_each_row_at_least_as_it_asks_and_eases():
+    from moim.retarget import timing
+
+    dt = 0.02
+    t = np.arange(301) * dt  # a first pass at time scale 1: 6 s of source
+    # only the middle is too fast: ratio[i] is the step from t[i - 1] to t[i], 2.90-3.08 s
+    ratio = np.where((t > 2.9) & (t < 3.1), 6.0, 0.5)
+    st, slow = timing.local_time_grid(t, ratio, 6.0, dt, 1.0, 0.25, 50.0)
+    per_row = dt / np.diff(st)  # robot seconds per source second, row by row
+    mid = (st[:-1] >= 2.9 - 1e-9) & (st[1:] <= 3.08 + 1e-9)
+    assert per_row[mid].min() >= 6.0 * (1 - 1e-6)
+    far = (st[:-1] < 2.3) | (st[:-1] > 3.7)
+    np.testing.assert_allclose(per_row[far], 1.0)
+    assert np.abs(np.diff(per_row)).max() < 0.5  # eased in and out, no step to 6x
+    assert np.isclose(st[-1], 6.0) and slow.min() == 1.0 and np.isclose(slow.max(), 6.0)
+    capped, _ = timing.local_time_grid(t, ratio, 6.0, dt, 1.0, 0.25, 4.0)
+    assert (dt / np.diff(capped)).max() <= 4.0 * (1 + 1e-6) and len(capped) < len(st)
+
+
+def test_a_local_time_scale_slows_only_the_fast_stretch(spec):
+    """A slow swing with one quick flick of joint 1: the uniform time scale plays the whole
+    clip at the flick's slow-down, the local one only the flick; both keep the speed limits
+    and track the wrist."""
+    fps = 50.0
+    q = _smooth_q(spec, 300, fps)
+    t = np.arange(300) / fps
+    q[:, 0] += 0.6 * np.tanh((t - 3.0) / 0.1)  # ~6 rad/s at its peak, joint 1's limit ~1.5
+    motion = _synthetic_motion(spec, q, fps)
+    base = {**FAST, "smoothing.cutoff_hz": 0.0}
+    uniform = retarget(motion, "improved", overrides=base)
+    local = retarget(motion, "improved", overrides={**base, "timing.local_time_scale": True})
+    assert uniform.quality["time_scale"] > 3.0
+    assert local.num_frames < 0.6 * uniform.num_frames
+    assert local.quality["time_scale_range"][0] == 1.0  # the swing plays at real time
+    assert np.isclose(local.quality["time_scale_range"][1], uniform.quality["time_scale"])
+    for ref in (uniform, local):
+        assert ref.quality["max_speed_ratio"] <= 1.0 + 1e-9
+        assert ref.quality["wrist_error_m"]["max"] < 5e-3
+    assert "(local 1-" in format_report(local.quality)
 
 
 def test_bad_override_and_mode(sample):

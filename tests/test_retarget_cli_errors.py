@@ -101,6 +101,7 @@ def test_output_is_input_refused(tmp_path, clip, capsys):
         ),
         (["timing.time_scale=0.5"], "timing.time_scale must be a number >= 1"),
         (["timing.speed_percentile=101"], "timing.speed_percentile must be a percentile"),
+        (["timing.local_window_s=-1"], "timing.local_window_s must be a number >= 0"),
         (["ik.solver=nosuch"], "ik.solver must be an installed QP solver (daqp"),
         (["ik.max_iters=0"], "ik.max_iters must be an integer >= 1"),
         (["ik.first_frame_iters=-1"], "ik.first_frame_iters must be an integer >= 1"),

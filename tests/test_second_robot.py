@@ -190,3 +190,19 @@ def test_a_one_sided_elbow_moves_onto_its_mirrored_branch(panda, restart_tol):
     else:  # without restarts the IK stays on its branch, the wrist far off
         assert ref.quality["branch_restarts"] == 0
         assert wrist_err[-20:].min() > 0.03
+
+
+def test_the_source_holds_still_while_a_one_sided_elbow_changes_branch(panda):
+    """With the automatic time scale the source waits while the arm moves onto its mirrored
+    branch (its joints at their speed limits), so the motion does not run on without it."""
+    fps = 50.0
+    motion = _through_the_straight_arm(fps)
+    ref = _retarget_unfiltered(motion, fps, **{"timing.auto_time_scale": True})
+    still = np.diff(ref.source_time) < 1e-5
+    assert ref.quality["branch_restarts"] >= 1
+    # the move turns joint 3 by ~pi: ~1.4 s at 2.175 rad/s, all of it held
+    assert 1.0 / ref.dt < still.sum() < 2.0 / ref.dt
+    assert ref.quality["time_scale"] > 1.0 and ref.quality["max_speed_ratio"] <= 1.0 + 1e-9
+    assert 0 <= (motion.num_frames - 1) / fps - ref.source_time[-1] < ref.dt  # all of it
+    wrist_err = np.linalg.norm(ref.site_pos[:, 2] - ref.human_points[:, 3], axis=1)
+    assert wrist_err[-20:].max() < 1e-3

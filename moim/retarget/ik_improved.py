@@ -32,7 +32,8 @@ An elbow that bends both ways (the iiwa: joint 4 in +-120 deg) passes through th
 arm onto the mirrored elbow branch by itself. One that bends one way only (the Panda: joint 4
 in [-pi, 0]) stops on the straight arm when the motion bends it again on the other side; the
 tracking then restarts on the mirrored branch and moves there at the speed limits
-(``ik.branch_restart_tol_m``, :meth:`ArmIK.solve_path`).
+(``ik.branch_restart_tol_m``, :meth:`ArmIK.solve_path`); with the automatic time scale the
+source holds still meanwhile (:func:`moim.retarget.timing.warped_time_grid`).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from moim.retarget import densify, quality, smoothing, timing
 from moim.retarget.base_matching import base_match
 from moim.retarget.body_frame import to_robot_frame
 from moim.retarget.ik_faithful import PointIK, solve_point_path
-from moim.retarget.ik_improved import ArmIK, reachable_frames
+from moim.retarget.ik_improved import ArmIK, PathSolution, reachable_frames
 from moim.retarget.rescale import chain_lengths, rescale_chain
 from moim.robots import RobotSpec, get_robot
 from moim.robots.kinematics import Kinematics
@@ -172,15 +172,47 @@ def _targets(
     points: np.ndarray,
     other: np.ndarray | None,
     motion: HumanMotion,
-    dt: float,
-    scale: float,
+    st: np.ndarray,
     lengths: tuple[float, float, float],
-) -> tuple[np.ndarray, np.ndarray]:
-    """Robot-frame human chain (N, 4, 3) [m] at the control rate, and its source times (N,) [s]."""
-    st = timing.time_grid(points.shape[0], motion.fps, dt, scale)
+) -> np.ndarray:
+    """Robot-frame human chain (N, 4, 3) [m] at the source times ``st`` (N,) [s] of the rows."""
     p = timing.resample(points, motion.fps, st)
     o = None if other is None else timing.resample(other, motion.fps, st)
-    return to_robot_frame(p, o, motion.arm, lengths), st
+    return to_robot_frame(p, o, motion.arm, lengths)
+
+
+def _playback(
+    probe: PathSolution, st: np.ndarray, motion: HumanMotion, tm: ConfigDict, spec: RobotSpec
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The rows' source times, slow-down per row and overall slow-down [robot s / source s]
+    from a velocity-unconstrained IK pass ``probe`` over the rows ``st`` at ``tm.time_scale``:
+    one factor for the clip (its fastest rows' speeds) or, with ``tm.local_time_scale``, one
+    per stretch. A restart's jump onto the mirrored elbow branch is not a speed of the
+    motion: the source holds still while the arm moves there at its speed limits."""
+    dt, scale = float(tm.dt), float(tm.time_scale)
+    duration = (motion.num_frames - 1) / motion.fps
+    jumps = np.abs(probe.q[probe.restarts] - probe.q[probe.restarts - 1])
+    move_s = tm.speed_margin * np.max(jumps / spec.velocity_limits, axis=1)
+    holds = list(zip(st[probe.restarts - 1], move_s, strict=True))
+    if tm.local_time_scale:
+        ratio = timing.speed_ratios(probe.q, dt, spec.velocity_limits, tm.speed_margin)
+        ratio[probe.restarts] = 0.0
+        rows, slowdown = timing.local_time_grid(
+            st, ratio, duration, dt, scale, tm.local_window_s, tm.max_time_scale, holds
+        )
+    else:
+        steps = np.delete(np.abs(np.diff(probe.q, axis=0)), probe.restarts - 1, axis=0)
+        peak = np.percentile(steps, tm.speed_percentile, axis=0) / dt
+        scale = scale * timing.required_time_scale(
+            peak, spec.velocity_limits, tm.speed_margin, tm.max_time_scale / scale
+        )
+        if not holds:
+            rows = timing.time_grid(motion.num_frames, motion.fps, dt, scale)
+            return rows, np.full(len(rows), scale), scale
+        rows, slowdown = timing.warped_time_grid([0.0], [scale], duration, dt, holds)
+    if duration > 0:  # robot time over source time, holds included
+        scale = (len(rows) - 1) * dt / duration
+    return rows, slowdown, scale
 
 
 def retarget_improved(
@@ -208,25 +240,22 @@ def retarget_improved(
     ik_frames = ik_iters = 0
 
     scale = float(tm.time_scale)
-    human, st = _targets(pts, oth, motion, dt, scale, lengths)
+    st = timing.time_grid(pts.shape[0], motion.fps, dt, scale)
+    human = _targets(pts, oth, motion, st, lengths)
     probe_scale = None
+    slowdown = np.full(len(st), scale)  # per row: robot time / source time
     if tm.auto_time_scale:
         probe = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=False)
         ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(probe.iterations.sum())
-        # a restart's jump onto the mirrored elbow branch is not a speed of the motion
-        steps = np.delete(np.abs(np.diff(probe.q, axis=0)), probe.restarts - 1, axis=0)
-        peak = np.percentile(steps, tm.speed_percentile, axis=0) / dt
         probe_scale = scale
-        scale = scale * timing.required_time_scale(
-            peak, spec.velocity_limits, tm.speed_margin, tm.max_time_scale / scale
-        )
-        if scale > probe_scale:
-            human, st = _targets(pts, oth, motion, dt, scale, lengths)
+        rows, slowdown, scale = _playback(probe, st, motion, tm, spec)
+        if not np.array_equal(rows, st):
+            st, human = rows, _targets(pts, oth, motion, rows, lengths)
     sol = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=cfg.ik.velocity_limits)
     ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(sol.iterations.sum())
     q_unsmoothed = None
     if cfg.quality.compare_unsmoothed:
-        human_raw, _ = _targets(raw, other, motion, dt, scale, lengths)
+        human_raw = _targets(raw, other, motion, st, lengths)
         un = ik.solve_path(human_raw[:, 3], human_raw[:, 2], velocity_limits=cfg.ik.velocity_limits)
         ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(un.iterations.sum())
         q_unsmoothed = un.q
@@ -265,6 +294,7 @@ def retarget_improved(
             "mode": "improved",
             "time_scale": scale,
             "time_scale_probe": probe_scale,
+            "time_scale_range": [float(slowdown.min()), float(slowdown.max())],
             "elbow_error_m": quality._stats(np.linalg.norm(sites[:, 1] - human[:, 2], axis=1)),
             "ik_iterations_mean": float(sol.iterations.mean()),
             "branch_restarts": int(sol.restarts.size),

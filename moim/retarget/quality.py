@@ -157,6 +157,13 @@ def quality_report(
     return rep
 
 
+def _local_range(span: list[float] | None) -> str:
+    """ " (local 1-31.9)" for a time scale that varies along the clip, else ""."""
+    if not span or span[1] - span[0] <= 1e-9 * span[1]:
+        return ""
+    return f" (local {span[0]:.3g}-{span[1]:.3g})"
+
+
 def format_report(rep: dict[str, Any]) -> str:
     """A few readable lines of a quality report."""
 
@@ -166,7 +173,8 @@ def format_report(rep: dict[str, Any]) -> str:
     w, c = rep["wrist_error_m"], rep["segment_cosine"]
     lines = [
         f"rows {rep['rows']}  dt {rep['dt_s']:.4g} s  duration {rep['duration_s']:.3f} s"
-        + (f"  time scale {rep['time_scale']:.3g}" if "time_scale" in rep else ""),
+        + (f"  time scale {rep['time_scale']:.3g}" if "time_scale" in rep else "")
+        + _local_range(rep.get("time_scale_range")),
         f"joint-limit violation max {rep['max_limit_violation_rad']:.3g} rad "
         f"({rep['rows_outside_limits']} rows)",
         f"peak speed / limit   {' '.join(f'{r:.2f}' for r in rep['speed_ratio'])}  (max {rep['max_speed_ratio']:.2f})",

@@ -102,6 +102,12 @@ def improved_config() -> ConfigDict:
             # rows to the IK's velocity limit, i.e. to lag).
             "speed_percentile": 100.0,
             "max_time_scale": 50.0,
+            # If true (with auto_time_scale), slow down only where the joints need it: each
+            # stretch of the clip plays at the slow-down its own joint speeds ask for, eased
+            # in and out over local_window_s of source time on either side; false: the whole
+            # clip at the one factor of its fastest rows (speed_percentile applies to that).
+            "local_time_scale": False,
+            "local_window_s": 0.25,
         }
     )
     c.ik = ConfigDict(
@@ -337,6 +343,7 @@ def validate(cfg: ConfigDict) -> None:
             f"a number >= timing.time_scale ({cfg.timing.time_scale})",
         )
         _positive(cfg, "timing.speed_margin")
+        _non_negative(cfg, "timing.local_window_s")
         _need(
             cfg,
             "timing.speed_percentile",
