@@ -18,7 +18,9 @@ site_pos       (T, S, 3) f8  forward kinematics of ``qpos`` at those sites [m], 
                              frame (x forward, z up)
 human_points   (T, 4, 3) f8  the retargeted human chain [thorax, shoulder, elbow, wrist] [m],
                              robot base frame: the targets the IK tried to reach
-source_time    (T,) f8       time in the source motion [s] that each row shows
+source_time    (T,) f8       time in the source motion [s] that each row shows (non-decreasing;
+                             its steps vary with a local time scale, and it stands still
+                             where the source holds)
 mode           str           ``faithful`` (the study's method) or ``improved``
 source         str           the HumanMotion (or other) file it was made from
 settings       str (JSON)    every retargeting setting
