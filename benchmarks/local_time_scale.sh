@@ -11,11 +11,7 @@ cd "$(dirname "$0")/.."
 OUT=${1:-out/local_time_scale}
 BIN=.venv/bin
 mkdir -p "$OUT"
-declare -A MOTIONS=(
-  [sample]=data/samples/seed/sample_video_h36m17_3d.npz
-  [bvh]=data/samples/mocap/xia_neutral_16_000.bvh
-  [dance_a]=data/samples/deepmimic/humanoid3d_dance_a.txt
-)
+source benchmarks/motions.sh  # MOTIONS: sample, bvh, dance_a
 for robot in iiwa14 panda; do
   for name in sample bvh dance_a; do
     for timing in uniform local; do

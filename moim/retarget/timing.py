@@ -111,10 +111,11 @@ def local_time_grid(
 
     ``source_time`` (M,) [s], increasing from 0, are the rows of a first pass played at the
     base ``time_scale``; ``ratio`` (M,) the slow-down each asks for on top of it
-    (:func:`speed_ratios`: ``ratio[i]`` for the step from row ``i - 1`` to ``i``). The local factor ``f = max(1, ratio)`` is spread over
-    ``window_s`` of source time on either side (a running maximum, then a running mean of
-    the same width, so ``f`` never drops below a row's own ratio and the playback speed
-    eases in and out) and capped at ``max_scale / time_scale``; the rows follow from
+    (:func:`speed_ratios`: ``ratio[i]`` for the step from row ``i - 1`` to ``i``). The local
+    factor ``f = max(1, ratio)`` is spread over ``window_s`` of source time on either side (a
+    running maximum, then a running mean of the same width, so ``f`` never drops below a
+    row's own ratio and the playback speed eases in and out) and capped at
+    ``max_scale / time_scale``; the rows follow from
     :func:`warped_time_grid` with the slow-down ``time_scale * f`` and ``holds``.
     """
     st = np.asarray(source_time, np.float64)
@@ -124,5 +125,5 @@ def local_time_grid(
         half = int(round(window_s / float(np.median(np.diff(st)))))
         if half > 0:
             f = uniform_filter1d(maximum_filter1d(f, 2 * half + 1, mode="nearest"), 2 * half + 1)
-    f = np.minimum(np.maximum(f, 1.0), max_scale / time_scale)
+    f = np.minimum(np.maximum(f, 1.0), max_scale / time_scale)  # (the running mean rounds)
     return warped_time_grid(st, time_scale * f, duration, dt, holds)

@@ -173,13 +173,14 @@ def run(args: argparse.Namespace) -> int:
     preset = _preset_of(saved) if saved is not None else (args.config or "improved")
     out = args.out or RUNS_DIR / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     check_output_dir(out)
+    base = saved if saved is not None else default_config(preset, backend)
     ref_paths = list(args.reference) if args.reference else [bundled_reference(preset)]
     if args.reference:
         refs, extra = [load_reference(r) for r in args.reference], []
         robot = robot_of_references(refs, ref_paths, args.set) if preset != "grasp" else None
         if saved is None and robot is not None:
             extra = [f"env.robot={robot}"]
-            if robot != default_config(preset, backend).env.robot:
+            if robot != base.env.robot:
                 print(f"moim train: env.robot={robot}, the robot the references were made for")
     else:
         refs, extra = default_references(preset)
@@ -188,10 +189,7 @@ def run(args: argparse.Namespace) -> int:
             f"({refs[0].num_frames} frames "
             f"at dt {refs[0].dt:.4g} s)"
         )
-    if saved is not None:
-        cfg = apply_overrides(saved, args.set)
-    else:
-        cfg = apply_overrides(default_config(preset, backend), [*extra, *args.set])
+    cfg = apply_overrides(base, args.set if saved is not None else [*extra, *args.set])
     validate(cfg)
     # moim's defaults follow --backend; JAX may still run elsewhere (--backend cpu on a GPU host)
     defaults = "" if jax.default_backend() == backend else f" with {backend} defaults"
