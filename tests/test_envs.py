@@ -123,6 +123,7 @@ def test_improved_reward_terms_max_at_zero_and_decreasing():
             jnp.full(3, e / 10),
             jnp.full((2, 3), e / 10),
             jnp.full(7, e),
+            jnp.full(7, 100 * e),
             w,
             dict(sig),
         )
@@ -135,6 +136,25 @@ def test_improved_reward_terms_max_at_zero_and_decreasing():
         for name in zero:
             assert 0.0 <= float(cur[name]) < float(prev[name]), name
         prev = cur
+
+
+def test_joint_acc_term_penalises_a_servo_that_chatters():
+    """reward.scales.joint_acc weighs the joint-acceleration kernel: an action alternating
+    every control step (chatter at the control rate) scores far below a steady one."""
+    cfg = default_config(
+        "improved", {"reference.init_noise_q": 0.0, "reward.scales.joint_acc": 1.0}
+    )
+    env = make_env(cfg, [smooth_reference(0.02)])
+    step = jax.jit(env.step)
+    steady = chatter = _start(env, 0, 0, jax.random.PRNGKey(0))
+    got = {"steady": [], "chatter": []}
+    for i in range(12):
+        steady = step(steady, jnp.zeros(env.action_size))
+        chatter = step(chatter, jnp.full(env.action_size, 0.5 * (-1) ** i))
+        got["steady"].append(float(steady.metrics["reward/joint_acc"]))
+        got["chatter"].append(float(chatter.metrics["reward/joint_acc"]))
+    assert np.mean(got["steady"][2:]) > 0.9  # the replay of a slow reference: ~reference's
+    assert np.mean(got["chatter"][2:]) < 0.5 * np.mean(got["steady"][2:])
 
 
 def test_study_reward_terms_max_at_zero_and_decreasing():

@@ -28,7 +28,7 @@ STUDY_NORMALISE = ("whole", "per_part", "none")
 # Names of the reward terms of each reward kind (every one is logged as reward/<name>).
 REWARD_TERMS = {
     "study": ("joint_pos", "joint_vel", "ee_pos"),
-    "improved": ("joint_pos", "joint_vel", "ee_pos", "links", "action_rate"),
+    "improved": ("joint_pos", "joint_vel", "ee_pos", "links", "action_rate", "joint_acc"),
 }
 
 
@@ -113,6 +113,7 @@ def _improved() -> dict[str, Any]:
             "ee_pos": 1.0,
             "links": 0.5,
             "action_rate": 0.1,
+            "joint_acc": 0.0,
         },
         "joint_weights": [1.0] * 7,
         # exp(-(error / sigma)^2) kernels: error at which a term falls to 1/e
@@ -122,6 +123,7 @@ def _improved() -> dict[str, Any]:
             "ee_pos": 0.05,
             "links": 0.05,
             "action_rate": 0.5,
+            "joint_acc": 50.0,  # [rad/s^2]
         },
     }
     cfg["termination"].update(ee_error_m=0.15, joint_error_rad=1.0)

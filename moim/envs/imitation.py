@@ -81,6 +81,8 @@ class ImitationEnv(Env):
         self._scales = {
             k: float(config.reward.scales.get(k, 0.0)) for k in REWARD_TERMS[config.reward.kind]
         }
+        # run configs written before a term existed lack its sigma (their scale is 0)
+        self._sigmas = {k: 1.0 for k in self._scales} | dict(config.reward.get("sigmas", {}))
         self.torque_limit = np.abs(model.actuator_forcerange[self._act]).max(axis=1)
         self._obs_size = int(jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs.shape[-1])
 
@@ -177,6 +179,9 @@ class ImitationEnv(Env):
         sites = data.site_xpos[self._sites]
         ref_sites = self.bank.site_pos[clip, k]
         q_err, dq_err = q_ref - q, self.bank.qvel[clip, k] - dq
+        # joint accelerations over the control step (the previous step's end velocities)
+        ddq_ref = (self.bank.qvel[clip, k] - self.bank.qvel[clip, jnp.maximum(k - 1, 0)]) / self.dt
+        ddq = (dq - state.pipeline_state.qvel[self._dadr]) / self.dt
         ee_err, link_err = ref_sites[3] - sites[3], ref_sites[1:3] - sites[1:3]
         step_vel_ref, step_vel = q_ref - info["prev_q_ref"], q - info["prev_q"]
         step_vel_err = step_vel_ref - step_vel
@@ -190,8 +195,9 @@ class ImitationEnv(Env):
                 ee_err,
                 link_err,
                 action - info["last_action"],
+                ddq_ref[:na] - ddq[:na],
                 self._jw,
-                dict(cfg.reward.sigmas),
+                self._sigmas,
             )
         weighted = {n: self._scales[n] * terms[n] for n in self._scales}
         reward = sum(weighted.values(), jnp.zeros(()))

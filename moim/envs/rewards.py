@@ -37,16 +37,19 @@ def improved_terms(
     ee_err: jnp.ndarray,
     link_err: jnp.ndarray,
     action_delta: jnp.ndarray,
+    ddq_err: jnp.ndarray,
     joint_weights: jnp.ndarray,
     sigmas: Mapping[str, float],
 ) -> dict[str, jnp.ndarray]:
     """Bounded terms in [0, 1]. q_err, dq_err (J,); ee_err (3,) [m]; link_err (L, 3) [m] at
     the elbow and wrist sites; action_delta (A,) change of the policy action since the last
-    step."""
+    step; ddq_err (J,) [rad/s^2] reference minus robot joint acceleration over the control
+    step (a servo that chatters at the control rate has a large one)."""
     return {
         "joint_pos": kernel(jnp.sum(joint_weights * q_err**2), sigmas["joint_pos"]),
         "joint_vel": kernel(jnp.sum(joint_weights * dq_err**2), sigmas["joint_vel"]),
         "ee_pos": kernel(jnp.sum(ee_err**2), sigmas["ee_pos"]),
         "links": kernel(jnp.mean(jnp.sum(link_err**2, axis=-1)), sigmas["links"]),
         "action_rate": kernel(jnp.sum(action_delta**2), sigmas["action_rate"]),
+        "joint_acc": kernel(jnp.sum(joint_weights * ddq_err**2), sigmas["joint_acc"]),
     }

@@ -51,6 +51,10 @@ def _ppo(backend: str, preset: str) -> dict[str, Any]:
             "activation": "swish",
             # Brax's tanh-Gaussian policy: starts with loc ~ +-0.1 and noise std ~0.7
             "distribution": "tanh_normal",
+            # used by distribution "normal" only: its learned std starts at init_noise_std,
+            # the action mean's last layer is initialised with std mean_init_std (0: Brax's)
+            "init_noise_std": 1.0,
+            "mean_init_std": 0.0,
         },
     }
     if preset == "grasp":

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Jitter of the generalisation protocol's policy (BENCHMARKS.md, "Jitter of the general
+# policy"): train the protocol's run (sample + DeepMimic dance_a + dance_b, 2M env steps, the
+# CPU defaults) once per variant below, then evaluate each on the six unseen motions and on
+# its three training motions: end-effector error, MPJPE and joint jerk (`jerk_rms_rad_s3`,
+# `jitter_ratio`). ~15 min per variant on 2 CPU cores (the 4M-step one ~25 min).
+#
+#   bash benchmarks/general_jitter.sh [OUT] [VARIANT ...]    (default OUT: out/general_jitter)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-out/general_jitter}
+shift || true
+BIN=.venv/bin
+declare -A VARIANTS=(
+  [default]=""
+  [action_rate_sigma_0.1]="env.reward.sigmas.action_rate=0.1"
+  [smoothing_0.3]="env.action.smoothing=0.3"
+  [joint_acc_0.3]="env.reward.scales.joint_acc=0.3"
+  [normal_std_0.1]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001"
+  [normal_std_0.3]="ppo.network.distribution=normal ppo.network.init_noise_std=0.3 ppo.network.mean_init_std=0.001"
+  [normal_std_0.1_4M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 ppo.num_timesteps=4000000"
+)
+names=("$@")
+[ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 normal_std_0.1 normal_std_0.3
+  normal_std_0.1_4M)
+"$BIN/python" benchmarks/generalisation.py prepare
+R=out/generalisation/refs
+TRAIN=("$R/sample.npz" "$R/deepmimic_dance_a.npz" "$R/deepmimic_dance_b.npz")
+UNSEEN=()
+for m in c3d_box_lift bvh_jump deepmimic_walk deepmimic_jump video_bodypose3d video_slp; do
+  UNSEEN+=("$R/$m.npz")
+done
+for name in "${names[@]}"; do
+  sets=()
+  for kv in ${VARIANTS[$name]:?unknown variant $name}; do sets+=(--set "$kv"); done
+  run="$OUT/$name/run"
+  [ -f "$run/final.json" ] || "$BIN/python" -m moim.train --quiet --out "$run" \
+    --reference "${TRAIN[@]}" --set ppo.num_timesteps=2000000 "${sets[@]}"
+  "$BIN/python" -m moim.eval --run "$run" --reference "${UNSEEN[@]}" --no-video \
+    --out "$OUT/$name/unseen" >/dev/null
+  "$BIN/python" -m moim.eval --run "$run" --reference "${TRAIN[@]}" --no-video \
+    --out "$OUT/$name/train" >/dev/null
+done
+"$BIN/python" - "$OUT" "${names[@]}" <<'EOF'
+import json, sys
+out, names = sys.argv[1], sys.argv[2:]
+print("| variant | unseen ee [cm] (MPJPE) | unseen max ee [cm] | unseen jerk [rad/s^3] (ratio) "
+      "| training ee [cm] | training jerk (ratio) |")
+print("|---|---|---|---|---|---|")
+for n in names:
+    u, t = (json.load(open(f"{out}/{n}/{s}/metrics.json"))["controllers"]["policy"]["overall"]
+            for s in ("unseen", "train"))
+    print(f"| {n} | {100 * u['delta_end_eff_m']:.2f} ({100 * u['delta_mpjpe_m']:.2f}) "
+          f"| {100 * u['max_ee_error_m']:.2f} | {u['jerk_rms_rad_s3']:.0f} ({u['jitter_ratio']:.1f}) "
+          f"| {100 * t['delta_end_eff_m']:.2f} | {t['jerk_rms_rad_s3']:.0f} ({t['jitter_ratio']:.1f}) |")
+EOF
