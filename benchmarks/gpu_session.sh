@@ -87,28 +87,36 @@ compile)
   # autotuning off (--xla_gpu_autotune_level=0), warm (the first run's cache), then the
   # study preset's PPO (20 x 1/240 s substeps); each stops at the first evaluation past
   # its train.time_limit_s
+  # a run killed by its limit prints no summary: the stamps and JAX's compile log (each
+  # program's XLA compile time, cache hits) say how far it got
+  compile_log() { grep -v -E "warp|Compiling |Finished tracing|Finished jaxpr|Not writing"; }
+  stamp() { echo "== $(date -u +%T) $*" | tee -a "$log"; }
   for v in ${COLD_VARIANTS:-default noautotune}; do
     rm -rf "/tmp/cc_$v"
     flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
-    XLA_FLAGS="$flags" timeout "${COLD_LIMIT_S:-150}" python3 benchmarks/bench_train_gpu.py --skip-env \
+    stamp "cold $v (limit ${COLD_LIMIT_S:-150} s)"
+    JAX_LOG_COMPILES=1 XLA_FLAGS="$flags" timeout "${COLD_LIMIT_S:-150}" python3 benchmarks/bench_train_gpu.py --skip-env \
       --target-ee 0.01 --evals 20 --compile-cache "/tmp/cc_$v" --out "$OUT/$part/cold_$v" \
       --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
-      | grep -v warp | tee -a "$log"
+      | compile_log | tee -a "$log"
   done
   if [ "${WARM_LIMIT_S:-90}" -gt 0 ]; then  # WARM_LIMIT_S=0 skips it
     # warm: the first cold variant again, on the cache it filled (its XLA flags too)
     v=${COLD_VARIANTS:-default}; v=${v%% *}
     flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
-    XLA_FLAGS="$flags" timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+    stamp "warm $v (limit ${WARM_LIMIT_S:-90} s)"
+    JAX_LOG_COMPILES=1 XLA_FLAGS="$flags" timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
       --evals 20 --compile-cache "/tmp/cc_$v" --out "$OUT/$part/warm_$v" \
-      --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | grep -v warp | tee -a "$log"
+      --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | compile_log | tee -a "$log"
   fi
   if [ "${STUDY_LIMIT_S:-160}" -gt 0 ]; then  # STUDY_LIMIT_S=0 skips it
+    stamp "study preset (limit ${STUDY_LIMIT_S:-160} s)"
     timeout "${STUDY_LIMIT_S:-160}" python3 benchmarks/bench_train_gpu.py --preset study --skip-env \
       --target-ee 0.05 --evals 20 --compile-cache /tmp/cc_default --out "$OUT/$part/study" \
       --set train.time_limit_s="${STUDY_TRAIN_S:-${COLD_TRAIN_S:-100}}" --set train.final_rollout=false 2>&1 \
       | grep -v warp | tee -a "$log"
   fi
+  stamp "end"
   find "$OUT/$part" -type d -name checkpoints -prune -exec rm -rf {} + 2>/dev/null
   ;;
 ppo)
