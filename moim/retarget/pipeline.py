@@ -191,16 +191,16 @@ def _playback(
     motion: the source holds still while the arm moves there at its speed limits."""
     dt, scale = float(tm.dt), float(tm.time_scale)
     duration = (motion.num_frames - 1) / motion.fps
-    steps = np.abs(np.diff(probe.q, axis=0))  # [rad] per row
-    move_s = tm.speed_margin * np.max(steps[probe.restarts - 1] / spec.velocity_limits, axis=1)
-    holds = list(zip(st[probe.restarts - 1], move_s, strict=True))
+    ratio = timing.speed_ratios(probe.q, dt, spec.velocity_limits, tm.speed_margin)
+    # a restart's move takes the robot time its joint speeds ask for, the source held
+    holds = list(zip(st[probe.restarts - 1], dt * ratio[probe.restarts], strict=True))
     if tm.local_time_scale:
-        ratio = timing.speed_ratios(probe.q, dt, spec.velocity_limits, tm.speed_margin)
         ratio[probe.restarts] = 0.0
         rows, slowdown = timing.local_time_grid(
             st, ratio, duration, dt, scale, tm.local_window_s, tm.max_time_scale, holds
         )
     else:
+        steps = np.abs(np.diff(probe.q, axis=0))  # [rad] per row
         motion_steps = np.delete(steps, probe.restarts - 1, axis=0)
         peak = np.percentile(motion_steps, tm.speed_percentile, axis=0) / dt
         scale = scale * timing.required_time_scale(
