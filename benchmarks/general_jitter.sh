@@ -23,13 +23,16 @@ declare -A VARIANTS=(
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 normal_std_0.1 normal_std_0.3
   normal_std_0.1_4M)
-"$BIN/python" benchmarks/generalisation.py prepare
-R=out/generalisation/refs
-TRAIN=("$R/sample.npz" "$R/deepmimic_dance_a.npz" "$R/deepmimic_dance_b.npz")
-UNSEEN=()
-for m in c3d_box_lift bvh_jump deepmimic_walk deepmimic_jump video_bodypose3d video_slp; do
-  UNSEEN+=("$R/$m.npz")
-done
+# the protocol's references (made when missing), its training and unseen motions in order
+refs() {
+  "$BIN/python" -c "import sys; from moim.eval import protocol as p
+r = p.prepare('out/generalisation/refs'); print(*(r[n] for n in getattr(p, sys.argv[1])))" "$1" \
+    | tail -n 1  # (making them may print first)
+}
+train_refs=$(refs TRAIN)  # (an assignment, so that set -e stops on a failed prepare)
+unseen_refs=$(refs UNSEEN)
+read -r -a TRAIN <<< "$train_refs"
+read -r -a UNSEEN <<< "$unseen_refs"
 for name in "${names[@]}"; do
   sets=()
   for kv in ${VARIANTS[$name]:?unknown variant $name}; do sets+=(--set "$kv"); done
