@@ -3,7 +3,7 @@
 # policy"): train the protocol's run (sample + DeepMimic dance_a + dance_b, 2M env steps, the
 # CPU defaults) once per variant below, then evaluate each on the six unseen motions and on
 # its three training motions: end-effector error, MPJPE and joint jerk (`jerk_rms_rad_s3`,
-# `jitter_ratio`). ~15 min per variant on 2 CPU cores (the 4M-step one ~25 min).
+# `jitter_ratio`). ~15 min per variant on 2 CPU cores (the 4M-step ones ~20-25 min, 6M ~35 min).
 #
 #   bash benchmarks/general_jitter.sh [OUT] [VARIANT ...]    (default OUT: out/general_jitter)
 set -euo pipefail
@@ -19,10 +19,13 @@ declare -A VARIANTS=(
   [normal_std_0.1]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001"
   [normal_std_0.3]="ppo.network.distribution=normal ppo.network.init_noise_std=0.3 ppo.network.mean_init_std=0.001"
   [normal_std_0.1_4M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 ppo.num_timesteps=4000000"
+  [normal_std_0.1_joint_acc_0.3_4M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
+  [normal_std_0.1_joint_acc_0.3_6M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 env.reward.scales.joint_acc=0.3 ppo.num_timesteps=6000000"
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 normal_std_0.1 normal_std_0.3
-  normal_std_0.1_4M)
+  normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
+  normal_std_0.1_joint_acc_0.3_6M)
 # the protocol's references (made when missing), its training and unseen motions in order
 refs() {
   "$BIN/python" -c "import sys; from moim.eval import protocol as p
