@@ -21,11 +21,12 @@ declare -A VARIANTS=(
   [normal_std_0.1_4M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 ppo.num_timesteps=4000000"
   [normal_std_0.1_joint_acc_0.3_4M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
   [normal_std_0.1_joint_acc_0.3_6M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 env.reward.scales.joint_acc=0.3 ppo.num_timesteps=6000000"
+  [normal_std_0.1_joint_acc_0.3_lr_1e-4_4M]="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001 env.reward.scales.joint_acc=0.3 ppo.learning_rate=0.0001 ppo.num_timesteps=4000000"
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 normal_std_0.1 normal_std_0.3
   normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
-  normal_std_0.1_joint_acc_0.3_6M)
+  normal_std_0.1_joint_acc_0.3_6M normal_std_0.1_joint_acc_0.3_lr_1e-4_4M)
 # the protocol's references (made when missing), its training and unseen motions in order
 refs() {
   "$BIN/python" -c "import sys; from moim.eval import protocol as p
