@@ -18,6 +18,7 @@ declare -A VARIANTS=(
   [action_rate_sigma_0.1]="env.reward.sigmas.action_rate=0.1"
   [smoothing_0.3]="env.action.smoothing=0.3"
   [joint_acc_0.3]="env.reward.scales.joint_acc=0.3"
+  [joint_acc_1.0]="env.reward.scales.joint_acc=1.0"
   [normal_std_0.1]="$GAUSS"
   [normal_std_0.3]="ppo.network.distribution=normal ppo.network.init_noise_std=0.3 ppo.network.mean_init_std=0.001"
   [normal_std_0.1_4M]="$GAUSS ppo.num_timesteps=4000000"
@@ -26,8 +27,8 @@ declare -A VARIANTS=(
   [normal_std_0.1_joint_acc_0.3_lr_1e-4_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.learning_rate=0.0001 ppo.num_timesteps=4000000"
 )
 names=("$@")
-[ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 normal_std_0.1 normal_std_0.3
-  normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
+[ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
+  normal_std_0.1 normal_std_0.3 normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
   normal_std_0.1_joint_acc_0.3_6M normal_std_0.1_joint_acc_0.3_lr_1e-4_4M)
 # the protocol's references (made when missing), its training and unseen motions in order
 refs() {
