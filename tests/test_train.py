@@ -115,6 +115,30 @@ def test_segment_plan_covers_the_budget_in_whole_updates():
     assert sum(segment_plan(cfg)) >= 2500 and all(s % per == 0 for s in segment_plan(cfg))
 
 
+def test_late_learning_rate_starts_at_the_first_segment_past_its_step():
+    from moim.train.config import segment_learning_rate
+
+    cfg = default_config("improved", "cpu")
+    assert segment_learning_rate(cfg.ppo, 3_000_000) == cfg.ppo.learning_rate  # none by default
+    late = default_config(
+        "improved",
+        "cpu",
+        ["ppo.num_timesteps=4e6", "ppo.late_learning_rate=1e-4", "ppo.late_learning_rate_from=2e6"],
+    )
+    starts = [int(s) for s in np.cumsum([0, *segment_plan(late)[:-1]])]
+    assert starts[3:5] == [1_536_000, 2_048_000]  # 512,000 env steps a segment
+    rates = [segment_learning_rate(late.ppo, s) for s in starts]
+    assert rates == [3e-4] * 4 + [1e-4] * 4
+    # a config written before the key trains at ppo.learning_rate throughout
+    old = default_config("improved", "cpu")
+    del old.ppo["late_learning_rate"]
+    assert segment_learning_rate(old.ppo, 10**9) == old.ppo.learning_rate
+    with pytest.raises(ConfigError, match="ppo.late_learning_rate must be >= 0"):
+        default_config("improved", "cpu", ["ppo.late_learning_rate=-1e-4"])
+    with pytest.raises(ConfigError, match="ppo.late_learning_rate_from must be >= 0"):
+        default_config("improved", "cpu", ["ppo.late_learning_rate_from=-1"])
+
+
 def test_load_policy_rejects_non_policy_folders(tmp_path):
     with pytest.raises(InputError, match="policy.json is missing"):
         load_policy(tmp_path)
@@ -289,6 +313,33 @@ def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(t
     assert [json.loads(x)["steps"] for x in lines] == [0, 1024]  # Brax's start eval + one
     policy, _ = load_policy(tmp_path / "run")
     assert policy is not None
+
+
+@pytest.mark.slow
+def test_late_learning_rate_reaches_the_late_segments_training(tmp_path, capsys):
+    """A late rate of 1e-12 from the second segment on: that segment still updates the
+    observation normaliser but leaves the policy's weights where the first left them."""
+    import jax
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+
+    from moim import compat
+    from moim.train.trainer import train
+
+    compat.install()
+    cfg = default_config(
+        "improved", "cpu", [*TINY, "ppo.late_learning_rate=1e-12", "ppo.late_learning_rate_from=1"]
+    )
+    train(cfg, [_reference()], tmp_path / "run", progress=False)
+    assert "learning rate 1e-12 from 1,024 env steps" in capsys.readouterr().out
+    first, second = (
+        ppo_checkpoint.load(tmp_path / "run" / "checkpoints" / f"{n:012d}") for n in (1024, 2048)
+    )
+    moved = [
+        float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+        for a, b in zip(jax.tree.leaves(first[1]), jax.tree.leaves(second[1]), strict=True)
+    ]
+    assert max(moved) < 1e-9  # the policy: Adam steps of ~1e-12
+    assert int(second[0].count) > int(first[0].count)  # the normaliser saw the second segment
 
 
 _TWO_DEVICES = """

@@ -37,6 +37,12 @@ SMOKE_SIZES = (
 def _ppo(backend: str, preset: str) -> dict[str, Any]:
     common = {
         "learning_rate": 3e-4,
+        # a lower rate late in training (0: none): segments (train.checkpoint_every) that
+        # start at or after late_learning_rate_from env steps train at late_learning_rate;
+        # by env step, not by share of the run, so a lengthened --resume ends as an
+        # uninterrupted run of the new length (BENCHMARKS.md, Jitter of the general policy)
+        "late_learning_rate": 0.0,
+        "late_learning_rate_from": 0,
         "entropy_cost": 1e-3,
         "discounting": 0.99 if preset == "study" else 0.97,
         "gae_lambda": 0.95,
@@ -187,6 +193,8 @@ def validate(cfg: ConfigDict) -> None:
 # key -> (range as printed, test)
 _PPO_RANGES = {
     "learning_rate": ("> 0", lambda v: v > 0),
+    "late_learning_rate": (">= 0 (0: none)", lambda v: v >= 0),
+    "late_learning_rate_from": (">= 0 env steps", lambda v: v >= 0),
     "entropy_cost": (">= 0", lambda v: v >= 0),
     "discounting": ("in (0, 1]", lambda v: 0 < v <= 1),
     "gae_lambda": ("in [0, 1]", lambda v: 0 <= v <= 1),
@@ -218,6 +226,14 @@ def _check_activation(name: str) -> None:
             f"ppo.network.activation must be one of "
             f"{', '.join(sorted(brax_networks.ACTIVATION))}; got {name!r}"
         )
+
+
+def segment_learning_rate(p: ConfigDict, start_step: int) -> float:
+    """Learning rate of the segment that starts at ``start_step`` env steps."""
+    late = float(p.get("late_learning_rate", 0.0))  # (absent in configs written before it)
+    if late > 0 and start_step >= int(p.get("late_learning_rate_from", 0)):
+        return late
+    return float(p.learning_rate)
 
 
 def steps_per_update(cfg: ConfigDict) -> int:

@@ -16,6 +16,9 @@ segment starts from Brax's own initialisation with seed ``train.seed``. A run ki
 resumed with ``--resume`` restarts after its last complete checkpoint and so reproduces the
 uninterrupted run exactly. (Runs of earlier versions also saved the initial parameters as
 checkpoint 0, which cost a second compilation of every program; it is still honoured.)
+Segments that start at or after ``ppo.late_learning_rate_from`` env steps train at
+``ppo.late_learning_rate`` (when > 0), the others at ``ppo.learning_rate``: the rate is a
+constant of the compiled training step, so the late segments compile their own.
 
 ``train.time_limit_s`` (> 0) bounds the training's wall time: at the first evaluation past
 it the run stops, saves that evaluation's parameters as a checkpoint at its step and as the
@@ -58,7 +61,7 @@ from moim.config import flat_items
 from moim.errors import ConfigError, InputError, UnknownNameError
 from moim.io import write_json
 from moim.motion.reference import ReferenceMotion
-from moim.train.config import steps_per_update, validate
+from moim.train.config import segment_learning_rate, steps_per_update, validate
 from moim.train.policy_io import network_factory, save_policy
 from moim.train.run_log import RunLogger
 from moim.train.runtime import machine
@@ -550,6 +553,7 @@ def _train(
             raise _TimeLimitReached
 
     stopped = None
+    lr = float(p.learning_rate)  # the rate of the segment before (a note when it changes)
     t0 = time.time()
 
     def record_wall() -> None:
@@ -564,6 +568,12 @@ def _train(
                 restore_params = ppo_checkpoint.load(run_dir / "checkpoints" / f"{step:012d}")
             logger.begin_segment(step)
             latest.clear()
+            lr, last_lr = segment_learning_rate(p, step), lr
+            if lr != last_lr:
+                print(
+                    f"moim train: learning rate {lr:g} from {step:,} env steps "
+                    f"(ppo.late_learning_rate from {int(p.late_learning_rate_from):,})"
+                )
             _, params, _ = ppo.train(
                 environment=env,
                 num_timesteps=plan[seg],
@@ -575,7 +585,7 @@ def _train(
                 batch_size=p.batch_size,
                 num_minibatches=p.num_minibatches,
                 num_updates_per_batch=p.num_updates_per_batch,
-                learning_rate=p.learning_rate,
+                learning_rate=lr,
                 entropy_cost=p.entropy_cost,
                 discounting=p.discounting,
                 gae_lambda=p.gae_lambda,
