@@ -2,7 +2,7 @@
 # Jitter of the generalisation protocol's policy (BENCHMARKS.md, "Jitter of the general
 # policy"): train the protocol's run (sample + DeepMimic dance_a + dance_b, 2M env steps, the
 # CPU defaults) once per variant below, then evaluate each on the six unseen motions and on
-# its three training motions: end-effector error, MPJPE and joint jerk (`jerk_rms_rad_s3`,
+# its training motions: end-effector error, MPJPE and joint jerk (`jerk_rms_rad_s3`,
 # `jitter_ratio`). ~15 min per variant on 2 CPU cores (the 4M-step ones ~20-25 min, 6M ~35 min).
 #
 #   bash benchmarks/general_jitter.sh [OUT] [VARIANT ...]    (default OUT: out/general_jitter)
@@ -25,11 +25,25 @@ declare -A VARIANTS=(
   [normal_std_0.1_joint_acc_0.3_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
   [normal_std_0.1_joint_acc_0.3_6M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=6000000"
   [normal_std_0.1_joint_acc_0.3_lr_1e-4_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.learning_rate=0.0001 ppo.num_timesteps=4000000"
+  # the learning rate lowered to 1e-4 for the segments from 2,048,000 (or 1,024,000) env steps on
+  [normal_std_0.1_joint_acc_0.3_late_lr_1e-4_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=2000000 ppo.num_timesteps=4000000"
+  [late_lr_1e-4]="ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=1000000"
+  [more_motions]=""
+  [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
+)
+# variants that train on more motions: the protocol's three and these DeepMimic clips (from
+# the pybullet wheel's pybullet_data, retargeted like the protocol's into out/generalisation/
+# refs_more); none of them is an unseen motion
+declare -A MORE=(
+  [more_motions]="punch kick run spin spinkick"
+  [normal_std_0.1_joint_acc_0.3_more_motions_4M]="punch kick run spin spinkick"
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
   normal_std_0.1 normal_std_0.3 normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
-  normal_std_0.1_joint_acc_0.3_6M normal_std_0.1_joint_acc_0.3_lr_1e-4_4M)
+  normal_std_0.1_joint_acc_0.3_6M normal_std_0.1_joint_acc_0.3_lr_1e-4_4M
+  normal_std_0.1_joint_acc_0.3_late_lr_1e-4_4M late_lr_1e-4 more_motions
+  normal_std_0.1_joint_acc_0.3_more_motions_4M)
 # the protocol's references (made when missing), its training and unseen motions in order
 refs() {
   "$BIN/python" -c "import sys; from moim.eval import protocol as p
@@ -40,15 +54,45 @@ train_refs=$(refs TRAIN)  # (an assignment, so that set -e stops on a failed pre
 unseen_refs=$(refs UNSEEN)
 read -r -a TRAIN <<< "$train_refs"
 read -r -a UNSEEN <<< "$unseen_refs"
+more_refs() {  # the reference files of the DeepMimic clips named (made when missing)
+  "$BIN/python" - "$@" <<'PY' | tail -n 1
+import sys
+from pathlib import Path
+
+import pybullet_data
+
+from moim.retarget import retarget
+from moim.sources import load_motion
+
+clips = Path(pybullet_data.getDataPath()) / "data" / "motions"
+out = Path("out/generalisation/refs_more")
+out.mkdir(parents=True, exist_ok=True)
+paths = []
+for name in sys.argv[1:]:
+    ref = out / f"deepmimic_{name}.npz"
+    if not ref.exists():
+        retarget(load_motion(clips / f"humanoid3d_{name}.txt"), mode="improved").save(ref)
+    paths.append(str(ref))
+print(*paths)
+PY
+}
 for name in "${names[@]}"; do
+  [ -n "${VARIANTS[$name]+set}" ] || { echo "unknown variant $name" >&2; exit 2; }
   sets=()
-  for kv in ${VARIANTS[$name]:?unknown variant $name}; do sets+=(--set "$kv"); done
+  for kv in ${VARIANTS[$name]}; do sets+=(--set "$kv"); done
+  trained=("${TRAIN[@]}")
+  if [ -n "${MORE[$name]:-}" ]; then
+    read -r -a clips <<< "${MORE[$name]}"
+    more=$(more_refs "${clips[@]}")
+    read -r -a extra <<< "$more"
+    trained+=("${extra[@]}")
+  fi
   run="$OUT/$name/run"
   [ -f "$run/final.json" ] || "$BIN/python" -m moim.train --quiet --out "$run" \
-    --reference "${TRAIN[@]}" --set ppo.num_timesteps=2000000 "${sets[@]}"
+    --reference "${trained[@]}" --set ppo.num_timesteps=2000000 "${sets[@]}"
   "$BIN/python" -m moim.eval --run "$run" --reference "${UNSEEN[@]}" --no-video \
     --out "$OUT/$name/unseen" >/dev/null
-  "$BIN/python" -m moim.eval --run "$run" --reference "${TRAIN[@]}" --no-video \
+  "$BIN/python" -m moim.eval --run "$run" --reference "${trained[@]}" --no-video \
     --out "$OUT/$name/train" >/dev/null
 done
 "$BIN/python" - "$OUT" "${names[@]}" <<'EOF'
