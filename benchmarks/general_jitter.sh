@@ -34,9 +34,10 @@ declare -A VARIANTS=(
 # variants that train on more motions: the protocol's three and these DeepMimic clips (from
 # the pybullet wheel's pybullet_data, retargeted like the protocol's into out/generalisation/
 # refs_more); none of them is an unseen motion
+CLIPS="punch kick run spin spinkick"
 declare -A MORE=(
-  [more_motions]="punch kick run spin spinkick"
-  [normal_std_0.1_joint_acc_0.3_more_motions_4M]="punch kick run spin spinkick"
+  [more_motions]="$CLIPS"
+  [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$CLIPS"
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
@@ -61,19 +62,11 @@ from pathlib import Path
 
 import pybullet_data
 
-from moim.retarget import retarget
-from moim.sources import load_motion
+from moim.eval import protocol
 
 clips = Path(pybullet_data.getDataPath()) / "data" / "motions"
-out = Path("out/generalisation/refs_more")
-out.mkdir(parents=True, exist_ok=True)
-paths = []
-for name in sys.argv[1:]:
-    ref = out / f"deepmimic_{name}.npz"
-    if not ref.exists():
-        retarget(load_motion(clips / f"humanoid3d_{name}.txt"), mode="improved").save(ref)
-    paths.append(str(ref))
-print(*paths)
+sources = {f"deepmimic_{n}": clips / f"humanoid3d_{n}.txt" for n in sys.argv[1:]}
+print(*protocol.prepare("out/generalisation/refs_more", sources=sources).values())
 PY
 }
 for name in "${names[@]}"; do
