@@ -22,7 +22,7 @@ help:
 	@echo "make lint       ruff check + ruff format --check + pyright"
 	@echo "make assets-check  the shipped MJCFs (iiwa, Panda, iiwa + gripper) match a fresh conversion"
 	@echo "make bench      the CPU benchmarks (numbers go to BENCHMARKS.md)"
-	@echo "make generalisation  train on 3 motions, evaluate on 6 unseen ones (BENCHMARKS.md)"
+	@echo "make generalisation  train on 8 motions, evaluate on 6 unseen ones (BENCHMARKS.md)"
 	@echo "make ablations  execute experiments/reward_ablations.ipynb"
 
 $(STAMP): pyproject.toml requirements.lock
@@ -90,19 +90,20 @@ bench: setup
 	$(BIN)/python benchmarks/bench_extract.py --speed-only
 	MUJOCO_GL=egl $(BIN)/python benchmarks/bench_eval.py
 
-# The generalisation protocol (BENCHMARKS.md): train on sample + dance_a + dance_b, evaluate
-# on the unseen motions beside PD replay and the study-configuration policy.
+# The generalisation protocol (BENCHMARKS.md): train on its eight motions (TRAIN_SET=three: the
+# sample + dance_a + dance_b alone), evaluate on the unseen motions beside PD replay and the
+# study-configuration policy trained on the same motions.
+TRAIN_SET ?= eight
 generalisation: setup
 	$(BIN)/python benchmarks/generalisation.py prepare
 	$(BIN)/python -m moim.train --out runs/general_improved --reference \
-	    out/generalisation/refs/sample.npz out/generalisation/refs/deepmimic_dance_a.npz \
-	    out/generalisation/refs/deepmimic_dance_b.npz --set ppo.num_timesteps=2000000 $(ARGS)
+	    $$($(BIN)/python benchmarks/generalisation.py references $(TRAIN_SET)) \
+	    --set ppo.num_timesteps=2000000 $(ARGS)
 	$(BIN)/python -m moim.train --out runs/general_study --config study --reference \
-	    out/generalisation/refs/sample.npz out/generalisation/refs/deepmimic_dance_a.npz \
-	    out/generalisation/refs/deepmimic_dance_b.npz --set env.reference.resample=true \
-	    --set ppo.num_timesteps=1000000 $(ARGS)
+	    $$($(BIN)/python benchmarks/generalisation.py references $(TRAIN_SET)) \
+	    --set env.reference.resample=true --set ppo.num_timesteps=1000000 $(ARGS)
 	$(BIN)/python benchmarks/generalisation.py evaluate --run runs/general_improved \
-	    --study-run runs/general_study
+	    --study-run runs/general_study --train-set $(TRAIN_SET)
 
 # Execute the reward-ablation notebook in place (CPU, ~40 min).
 ablations: setup

@@ -31,13 +31,11 @@ declare -A VARIANTS=(
   [more_motions]=""
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
 )
-# variants that train on more motions: the protocol's three and these DeepMimic clips (from
-# the pybullet wheel's pybullet_data, retargeted like the protocol's into out/generalisation/
-# refs_more); none of them is an unseen motion
-CLIPS="punch kick run spin spinkick"
-declare -A MORE=(
-  [more_motions]="$CLIPS"
-  [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$CLIPS"
+# variants that train on the protocol's eight motions (the three and DeepMimic punch, kick,
+# run, spin, spinkick; none of them unseen) instead of its three
+declare -A TRAIN_SET=(
+  [more_motions]=eight
+  [normal_std_0.1_joint_acc_0.3_more_motions_4M]=eight
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
@@ -45,41 +43,16 @@ names=("$@")
   normal_std_0.1_joint_acc_0.3_6M normal_std_0.1_joint_acc_0.3_lr_1e-4_4M
   normal_std_0.1_joint_acc_0.3_late_lr_1e-4_4M late_lr_1e-4 more_motions
   normal_std_0.1_joint_acc_0.3_more_motions_4M)
-# the protocol's references (made when missing), its training and unseen motions in order
-refs() {
-  "$BIN/python" -c "import sys; from moim.eval import protocol as p
-r = p.prepare('out/generalisation/refs'); print(*(r[n] for n in getattr(p, sys.argv[1])))" "$1" \
-    | tail -n 1  # (making them may print first)
-}
-train_refs=$(refs TRAIN)  # (an assignment, so that set -e stops on a failed prepare)
-unseen_refs=$(refs UNSEEN)
-read -r -a TRAIN <<< "$train_refs"
+# the protocol's reference files of a set of motions (made when missing)
+refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
+unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
 read -r -a UNSEEN <<< "$unseen_refs"
-more_refs() {  # the reference files of the DeepMimic clips named (made when missing)
-  "$BIN/python" - "$@" <<'PY' | tail -n 1
-import sys
-from pathlib import Path
-
-import pybullet_data
-
-from moim.eval import protocol
-
-clips = Path(pybullet_data.getDataPath()) / "data" / "motions"
-sources = {f"deepmimic_{n}": clips / f"humanoid3d_{n}.txt" for n in sys.argv[1:]}
-print(*protocol.prepare("out/generalisation/refs_more", sources=sources).values())
-PY
-}
 for name in "${names[@]}"; do
   [ -n "${VARIANTS[$name]+set}" ] || { echo "unknown variant $name" >&2; exit 2; }
   sets=()
   for kv in ${VARIANTS[$name]}; do sets+=(--set "$kv"); done
-  trained=("${TRAIN[@]}")
-  if [ -n "${MORE[$name]:-}" ]; then
-    read -r -a clips <<< "${MORE[$name]}"
-    more=$(more_refs "${clips[@]}")
-    read -r -a extra <<< "$more"
-    trained+=("${extra[@]}")
-  fi
+  train_refs=$(refs "${TRAIN_SET[$name]:-three}")
+  read -r -a trained <<< "$train_refs"
   run="$OUT/$name/run"
   [ -f "$run/final.json" ] || "$BIN/python" -m moim.train --quiet --out "$run" \
     --reference "${trained[@]}" --set ppo.num_timesteps=2000000 "${sets[@]}"

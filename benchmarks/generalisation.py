@@ -1,14 +1,20 @@
-"""The generalisation protocol: train on three motions, evaluate on motions never trained on.
+"""The generalisation protocol: train on a set of motions, evaluate on motions never trained on.
 
     python benchmarks/generalisation.py prepare [--dir out/generalisation/refs]
-    python benchmarks/generalisation.py evaluate --run RUN [--study-run RUN] [--out DIR]
+    python benchmarks/generalisation.py references {eight,three,unseen} [--dir ...]
+    python benchmarks/generalisation.py evaluate --run RUN [--study-run RUN]
+        [--train-set {eight,three}] [--out DIR]
 
 ``prepare`` retargets (improved mode) every motion of :mod:`moim.eval.protocol` from the
-bundled samples: training = the study's video sample + DeepMimic dance_a + dance_b; unseen =
-the C3D box lift, the BVH jump, DeepMimic walk and jump, and the two bundled videos
-(``moim extract`` first). Files that exist are kept.
+bundled samples: training = the study's video sample + DeepMimic dance_a + dance_b (the set
+``three``) and DeepMimic punch, kick, run, spin, spinkick (with the three: ``eight``, the
+shipped policy's set); unseen = the C3D box lift, the BVH jump, DeepMimic walk and jump, and
+the two bundled videos (``moim extract`` first). Files that exist are kept.
 
-``evaluate`` runs ``python -m moim.eval`` of RUN on the training and the unseen motions,
+``references`` prints the reference files of a training set or of the unseen motions on one
+line (made when missing), for ``moim train --reference``.
+
+``evaluate`` runs ``python -m moim.eval`` of RUN on its training set's and the unseen motions,
 with the PD-replay baseline and, with ``--study-run``, the policy trained with the study's
 configuration (references resampled to each policy's control period), and prints a Markdown
 table per source beside the study's Table 5.2.
@@ -24,7 +30,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from moim.eval.protocol import STUDY_TABLE, TRAIN, UNSEEN, prepare  # noqa: E402
+from moim.eval.protocol import STUDY_TABLE, TRAIN_SETS, UNSEEN, prepare  # noqa: E402
+
+
+def _shown(path: Path) -> Path:
+    """``path`` relative to the working folder when inside it (as a run folder records it)."""
+    try:
+        return path.resolve().relative_to(Path.cwd())
+    except ValueError:
+        return path
 
 
 def moim(*args: str) -> None:
@@ -54,7 +68,7 @@ def table(metrics: dict, names: list[str], controllers: list[str]) -> str:
 def evaluate(args: argparse.Namespace) -> None:
     refs = prepare(args.dir)
     results = {}
-    for split, names in (("train", list(TRAIN)), ("unseen", list(UNSEEN))):
+    for split, names in (("train", list(TRAIN_SETS[args.train_set])), ("unseen", list(UNSEEN))):
         out = args.out / split
         baselines = "replay" + (f",study_run={args.study_run}" if args.study_run else "")
         moim(
@@ -92,9 +106,18 @@ def main() -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("prepare", help="retarget the protocol's motions")
     p.add_argument("--dir", type=Path, default=ROOT / "out" / "generalisation" / "refs")
+    r = sub.add_parser("references", help="print the reference files of a set of motions")
+    r.add_argument("motions", choices=[*TRAIN_SETS, "unseen"])
+    r.add_argument("--dir", type=Path, default=ROOT / "out" / "generalisation" / "refs")
     e = sub.add_parser("evaluate", help="evaluate a run on training and unseen motions")
     e.add_argument("--run", type=Path, required=True)
     e.add_argument("--study-run", type=Path)
+    e.add_argument(
+        "--train-set",
+        choices=list(TRAIN_SETS),
+        default="eight",
+        help="the motions RUN (and --study-run) trained on (default: eight, the shipped policy's)",
+    )
     e.add_argument("--dir", type=Path, default=ROOT / "out" / "generalisation" / "refs")
     e.add_argument("--out", type=Path, default=ROOT / "out" / "generalisation")
     e.add_argument("--video", action="store_true", help="also render videos (slow on CPU)")
@@ -102,6 +125,10 @@ def main() -> int:
     if args.cmd == "prepare":
         for name, path in prepare(args.dir).items():
             print(f"{name}: {path}")
+    elif args.cmd == "references":
+        names = list(UNSEEN if args.motions == "unseen" else TRAIN_SETS[args.motions])
+        refs = prepare(args.dir, names)
+        print(*(_shown(refs[n]) for n in names))
     else:
         evaluate(args)
     return 0

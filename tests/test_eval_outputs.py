@@ -314,3 +314,52 @@ def test_protocol_prepare_retargets_other_sources_once(tmp_path):
     stamp = made["walk"].stat().st_mtime_ns
     assert protocol.prepare(tmp_path, sources={"walk": src}) == made
     assert made["walk"].stat().st_mtime_ns == stamp  # reused, not made again
+
+
+def test_protocol_training_sets_never_hold_an_unseen_motion():
+    """Every training set of the protocol is disjoint from its unseen motions, by name and by
+    file content (a copied clip under a new name would still be an unseen motion trained on);
+    ``eight`` holds ``three``."""
+    import hashlib
+
+    from moim.eval import protocol
+
+    def digest(path):
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+
+    unseen = {digest(p) for p in protocol.UNSEEN.values()}
+    assert list(protocol.TRAIN_SETS["eight"])[:3] == list(protocol.TRAIN_SETS["three"])
+    for name, motions in protocol.TRAIN_SETS.items():
+        assert not set(motions) & set(protocol.UNSEEN), name
+        digests = [digest(p) for p in motions.values()]
+        assert len(set(digests)) == len(digests), name  # no motion twice
+        assert not set(digests) & unseen, name
+
+
+def test_generalisation_references_prints_a_sets_files(tmp_path):
+    """``benchmarks/generalisation.py references SET`` makes the set's missing reference files,
+    keeps those there, and prints them on one line in the protocol's order (what ``make
+    generalisation`` trains on)."""
+    import shutil
+    import subprocess
+    import sys
+
+    from moim.eval import protocol
+    from moim.paths import REPO_ROOT
+
+    # two already there (retargeting the DeepMimic clips again would only cost time)
+    for name in ("deepmimic_dance_a", "deepmimic_dance_b"):
+        shutil.copyfile(protocol.SAMPLE_REFERENCE, tmp_path / f"{name}.npz")
+    out = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "benchmarks" / "generalisation.py"), "references"]
+        + ["three", "--dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    printed = out.strip().splitlines()[-1].split()
+    assert printed == [str(tmp_path / f"{n}.npz") for n in protocol.TRAIN_SETS["three"]]
+    made = (tmp_path / "sample.npz").read_bytes()
+    assert made == protocol.SAMPLE_REFERENCE.read_bytes()
+    kept = (tmp_path / "deepmimic_dance_a.npz").read_bytes()
+    assert kept == made  # the copy there, not a retargeted dance

@@ -1,9 +1,12 @@
 """The generalisation protocol: which motions a policy trains on and which it never sees.
 
-Training: the study's own video sample + DeepMimic dance_a + dance_b. Unseen: the C3D box
-lift, the BVH jump, DeepMimic walk and jump, and the two bundled videos. All come from
-``data/samples/`` (PROVENANCE.md there) and are retargeted with moim's improved mode.
-:func:`prepare` writes the reference files once and reuses them afterwards.
+Training, two sets (:data:`TRAIN_SETS`): ``three`` = the study's own video sample + DeepMimic
+dance_a + dance_b (:data:`TRAIN`, the protocol's set from the start); ``eight`` = those and
+DeepMimic punch, kick, run, spin and spinkick (:data:`MORE_TRAIN`), the shipped general
+policy's set. Unseen: the C3D box lift, the BVH jump, DeepMimic walk and jump, and the two
+bundled videos. All come from ``data/samples/`` (PROVENANCE.md there) and are retargeted with
+moim's improved mode. :func:`prepare` writes the reference files once and reuses them
+afterwards.
 """
 
 from __future__ import annotations
@@ -17,6 +20,13 @@ TRAIN: dict[str, Path] = {
     "deepmimic_dance_a": SAMPLES_DIR / "deepmimic" / "humanoid3d_dance_a.txt",
     "deepmimic_dance_b": SAMPLES_DIR / "deepmimic" / "humanoid3d_dance_b.txt",
 }
+# More training motions (none of them unseen): at the same training budget the policy trained
+# on all eight tracks the unseen motions better than on the three (BENCHMARKS.md).
+MORE_TRAIN: dict[str, Path] = {
+    f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
+    for clip in ("punch", "kick", "run", "spin", "spinkick")
+}
+TRAIN_SETS: dict[str, dict[str, Path]] = {"three": TRAIN, "eight": {**TRAIN, **MORE_TRAIN}}
 UNSEEN: dict[str, Path] = {
     "c3d_box_lift": SAMPLES_DIR / "mocap" / "pyomeca_markers_analogs.c3d",
     "bvh_jump": SAMPLES_DIR / "mocap" / "xia_neutral_16_000.bvh",
@@ -50,7 +60,7 @@ def prepare(
 
     ref_dir = Path(ref_dir)
     ref_dir.mkdir(parents=True, exist_ok=True)
-    sources = sources if sources is not None else {**TRAIN, **UNSEEN}
+    sources = sources if sources is not None else {**TRAIN_SETS["eight"], **UNSEEN}
     out: dict[str, Path] = {}
     for name in names or list(sources):
         ref = ref_dir / f"{name}.npz"
