@@ -298,22 +298,23 @@ def test_bad_video_options_fail_before_writing(saved, tmp_path, monkeypatch, cap
     assert not out.exists()
 
 
-def test_protocol_prepare_retargets_other_sources_once(tmp_path):
-    """``prepare(..., sources=...)`` makes references of other motions as it makes the
-    protocol's (improved retargeting), only the ones given, and reuses them afterwards."""
+def test_protocol_prepare_retargets_the_motions_named_once(tmp_path):
+    """``prepare(dir, names)`` makes the references of the motions named (improved
+    retargeting), only those, and reuses them afterwards."""
     from moim.eval import protocol
     from moim.motion.reference import ReferenceMotion
     from moim.retarget import retarget
     from moim.sources import load_motion
 
+    made = protocol.prepare(tmp_path, ["deepmimic_walk"])
+    assert list(made) == ["deepmimic_walk"]
+    assert [p.name for p in tmp_path.iterdir()] == ["deepmimic_walk.npz"]
+    ref = ReferenceMotion.load(made["deepmimic_walk"])
     src = protocol.UNSEEN["deepmimic_walk"]
-    made = protocol.prepare(tmp_path, sources={"walk": src})
-    assert list(made) == ["walk"] and [p.name for p in tmp_path.iterdir()] == ["walk.npz"]
-    ref = ReferenceMotion.load(made["walk"])
     np.testing.assert_array_equal(ref.qpos, retarget(load_motion(src), mode="improved").qpos)
-    stamp = made["walk"].stat().st_mtime_ns
-    assert protocol.prepare(tmp_path, sources={"walk": src}) == made
-    assert made["walk"].stat().st_mtime_ns == stamp  # reused, not made again
+    stamp = made["deepmimic_walk"].stat().st_mtime_ns
+    assert protocol.prepare(tmp_path, ["deepmimic_walk"]) == made
+    assert made["deepmimic_walk"].stat().st_mtime_ns == stamp  # reused, not made again
 
 
 def test_protocol_training_sets_never_hold_an_unseen_motion():

@@ -45,14 +45,9 @@ STUDY_TABLE = {
 }
 
 
-def prepare(
-    ref_dir: str | Path,
-    names: list[str] | None = None,
-    sources: dict[str, Path] | None = None,
-) -> dict[str, Path]:
+def prepare(ref_dir: str | Path, names: list[str] | None = None) -> dict[str, Path]:
     """Reference files ``<ref_dir>/<name>.npz`` of the protocol's motions (all, or
-    ``names``), made by improved retargeting (and ``moim extract`` for videos) when missing;
-    ``sources`` (name -> motion file) replaces the protocol's motions with others."""
+    ``names``), made by improved retargeting (and ``moim extract`` for videos) when missing."""
     import shutil
 
     from moim.retarget import retarget
@@ -60,7 +55,7 @@ def prepare(
 
     ref_dir = Path(ref_dir)
     ref_dir.mkdir(parents=True, exist_ok=True)
-    sources = sources if sources is not None else {**TRAIN_SETS["eight"], **UNSEEN}
+    sources = {**TRAIN_SETS["eight"], **UNSEEN}
     out: dict[str, Path] = {}
     for name in names or list(sources):
         ref = ref_dir / f"{name}.npz"
