@@ -66,9 +66,10 @@ def table(metrics: dict, names: list[str], controllers: list[str]) -> str:
 
 
 def evaluate(args: argparse.Namespace) -> None:
-    refs = prepare(args.dir)
+    splits = (("train", list(TRAIN_SETS[args.train_set])), ("unseen", list(UNSEEN)))
+    refs = prepare(args.dir, [n for _, names in splits for n in names])
     results = {}
-    for split, names in (("train", list(TRAIN_SETS[args.train_set])), ("unseen", list(UNSEEN))):
+    for split, names in splits:
         out = args.out / split
         baselines = "replay" + (f",study_run={args.study_run}" if args.study_run else "")
         moim(
