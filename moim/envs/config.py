@@ -63,6 +63,9 @@ def _study() -> dict[str, Any]:
             "kind": "study",
             "study_normalise": "whole",  # z-score the 21 values as one vector (study code)
             "future_frames": [1, 2, 4, 8],  # improved only
+            # improved only: also observe the low-passed servo targets minus q (the
+            # smoothing filter's state, which last_action alone does not give)
+            "servo_target": False,
         },
         "reward": {
             "kind": "study",
@@ -104,7 +107,12 @@ def _improved() -> dict[str, Any]:
         "smoothing": 0.5,
         "latency_steps": 0,
     }
-    cfg["obs"] = {"kind": "improved", "study_normalise": "none", "future_frames": [1, 2, 4, 8]}
+    cfg["obs"] = {
+        "kind": "improved",
+        "study_normalise": "none",
+        "future_frames": [1, 2, 4, 8],
+        "servo_target": False,
+    }
     cfg["reward"] = {
         "kind": "improved",
         "scales": {
@@ -165,6 +173,10 @@ def validate(cfg: ConfigDict) -> None:
         raise ConfigError(f"action.latency_steps must be 0 or 1, got {cfg.action.latency_steps}")
     if cfg.obs.kind == "study" and cfg.action.num_joints != 6:
         raise ConfigError("obs.kind=study observes 6 joints: action.num_joints must be 6")
+    if cfg.obs.kind == "study" and cfg.obs.get("servo_target", False):
+        raise ConfigError(
+            "obs.servo_target is for obs.kind=improved; the study observation has 21 values"
+        )
     terms = REWARD_TERMS[cfg.reward.kind]
     # terms of the other reward kind may stay in reward.scales with weight 0 (so switching
     # reward.kind is a config override); any other name is a typo

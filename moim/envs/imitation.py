@@ -77,6 +77,8 @@ class ImitationEnv(Env):
             raise ValueError(f"action.num_joints={self._na} > robot joints {self._nj}")
         self._lead = 0 if config.obs.kind == "study" else 1
         self._future = np.asarray(config.obs.future_frames, int)
+        # run configs written before the option existed lack it (off)
+        self._obs_servo_target = bool(config.obs.get("servo_target", False))
         self._jw = jnp.asarray(config.reward.joint_weights, jnp.float32)
         self._scales = {
             k: float(config.reward.scales.get(k, 0.0)) for k in REWARD_TERMS[config.reward.kind]
@@ -282,6 +284,7 @@ class ImitationEnv(Env):
             ref_sites[3] - sites[3],
             ref_sites[1] - sites[1],
             info["last_action"],
+            info["target"] if self._obs_servo_target else None,
         )
 
     # --- what rollouts need -----------------------------------------------------------------

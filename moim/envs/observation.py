@@ -43,14 +43,17 @@ def improved_observation(
     ee_err: jnp.ndarray,
     elbow_err: jnp.ndarray,
     last_action: jnp.ndarray,
+    servo_target: jnp.ndarray | None = None,
 ) -> jnp.ndarray:
     """Robot state, upcoming reference and tracking errors, as one vector.
 
     q, dq (J,) [rad], [rad/s]; q_ref_future (F, J) [rad] reference frames ahead (their
     differences to q are observed); dq_ref (J,) [rad/s] reference velocity of the next frame;
-    ee_err, elbow_err (3,) [m] reference minus robot; last_action (A,) in [-1, 1].
-    Size J + J + F J + J + 3 + 3 + A.
+    ee_err, elbow_err (3,) [m] reference minus robot; last_action (A,) in [-1, 1];
+    servo_target (J,) [rad], optional: the servos' current (low-passed) targets, observed as
+    their difference to q. Size J + J + F J + J + 3 + 3 + A (+ J).
     """
-    return jnp.concatenate(
-        [q, dq, (q_ref_future - q).ravel(), dq_ref, ee_err, elbow_err, last_action]
-    )
+    parts = [q, dq, (q_ref_future - q).ravel(), dq_ref, ee_err, elbow_err, last_action]
+    if servo_target is not None:
+        parts.append(servo_target - q)
+    return jnp.concatenate(parts)
