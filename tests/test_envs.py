@@ -157,7 +157,7 @@ def test_joint_acc_term_penalises_a_servo_that_chatters():
     assert np.mean(got["chatter"][2:]) < 0.5 * np.mean(got["steady"][2:])
 
 
-def test_servo_target_observation_is_the_smoothing_filters_state():
+def test_servo_target_observation_is_the_smoothing_filters_state(improved):
     """obs.servo_target appends the low-passed servo targets minus q: after two different
     actions they are the filter's blend of both, which the last action alone does not give."""
     cfg = default_config("improved", {"reference.init_noise_q": 0.0, "obs.servo_target": True})
@@ -165,7 +165,7 @@ def test_servo_target_observation_is_the_smoothing_filters_state():
     step = jax.jit(env.step)
     state = _start(env, 0, 0, jax.random.PRNGKey(0))
     nj = SPEC.num_joints
-    base = nj + nj + len(cfg.obs.future_frames) * nj + nj + 3 + 3 + env.action_size
+    base = improved[0].observation_size  # the same env without the option
     assert env.observation_size == base + nj
     for action in (0.5, -0.5):
         state = step(state, jnp.full(env.action_size, action))
