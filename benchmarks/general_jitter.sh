@@ -30,19 +30,39 @@ declare -A VARIANTS=(
   [late_lr_1e-4]="ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=1000000"
   [more_motions]=""
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
+  [smoothing_0.3_more_motions]="env.action.smoothing=0.3"
+  # the low-pass on the residual alone (the reference reaches the servos without lag)
+  [residual_smoothing_more_motions]="env.action.smoothing_on=residual"
+  [residual_smoothing_more_motions_seed1]="env.action.smoothing_on=residual train.seed=1"
+  [residual_smoothing_0.3_more_motions]="env.action.smoothing_on=residual env.action.smoothing=0.3"
+  [residual_smoothing_0.3_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=1"
+  [residual_smoothing_0.3_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=2"
+  [residual_smoothing_0.2_more_motions]="env.action.smoothing_on=residual env.action.smoothing=0.2"
+  [residual_smoothing_0.2_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=1"
 )
 # variants that train on the protocol's eight motions (the three and DeepMimic punch, kick,
 # run, spin, spinkick; none of them unseen) instead of its three
 declare -A TRAIN_SET=(
   [more_motions]=eight
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]=eight
+  [smoothing_0.3_more_motions]=eight
+  [residual_smoothing_more_motions]=eight
+  [residual_smoothing_more_motions_seed1]=eight
+  [residual_smoothing_0.3_more_motions]=eight
+  [residual_smoothing_0.3_more_motions_seed1]=eight
+  [residual_smoothing_0.3_more_motions_seed2]=eight
+  [residual_smoothing_0.2_more_motions]=eight
+  [residual_smoothing_0.2_more_motions_seed1]=eight
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
   normal_std_0.1 normal_std_0.3 normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
   normal_std_0.1_joint_acc_0.3_6M normal_std_0.1_joint_acc_0.3_lr_1e-4_4M
   normal_std_0.1_joint_acc_0.3_late_lr_1e-4_4M late_lr_1e-4 more_motions
-  normal_std_0.1_joint_acc_0.3_more_motions_4M)
+  normal_std_0.1_joint_acc_0.3_more_motions_4M smoothing_0.3_more_motions residual_smoothing_more_motions
+  residual_smoothing_more_motions_seed1 residual_smoothing_0.3_more_motions
+  residual_smoothing_0.3_more_motions_seed1 residual_smoothing_0.3_more_motions_seed2
+  residual_smoothing_0.2_more_motions residual_smoothing_0.2_more_motions_seed1)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)

@@ -157,28 +157,39 @@ def test_joint_acc_term_penalises_a_servo_that_chatters():
     assert np.mean(got["chatter"][2:]) < 0.5 * np.mean(got["steady"][2:])
 
 
-def test_servo_target_observation_is_the_smoothing_filters_state(improved):
-    """obs.servo_target appends the low-passed servo targets minus q: after two different
-    actions they are the filter's blend of both, which the last action alone does not give."""
-    cfg = default_config("improved", {"reference.init_noise_q": 0.0, "obs.servo_target": True})
+def test_servo_target_observation_and_residual_smoothing(improved):
+    """obs.servo_target appends the low-passed servo targets minus q, the filter's state that
+    the last action alone does not give; action.smoothing_on=residual low-passes the policy's
+    residual only, so that with zero actions the servos aim at the reference itself (no lag).
+    One env has both options (one compile); the study test covers smoothing the whole target."""
+    cfg = default_config(
+        "improved",
+        {
+            "reference.init_noise_q": 0.0,
+            "obs.servo_target": True,
+            "action.smoothing_on": "residual",
+        },
+    )
     env = make_env(cfg, [smooth_reference(0.02)])
     step = jax.jit(env.step)
     state = _start(env, 0, 0, jax.random.PRNGKey(0))
     nj = SPEC.num_joints
     base = improved[0].observation_size  # the same env without the option
     assert env.observation_size == base + nj
+    s, scale = cfg.action.smoothing, cfg.action.scale
+    for _ in range(3):  # the reference moves: a filtered target would trail it
+        state = step(state, jnp.zeros(env.action_size))
+        q_ref = env.bank.qpos[0, int(state.info["frame"]) - 1]
+        np.testing.assert_allclose(state.info["target"], q_ref, atol=1e-6)
     for action in (0.5, -0.5):
         state = step(state, jnp.full(env.action_size, action))
         q = state.pipeline_state.qpos[:nj]
         np.testing.assert_allclose(state.obs[-nj:], state.info["target"] - q, atol=1e-6)
     np.testing.assert_allclose(state.obs[base - env.action_size : base], -0.5)  # last action
-    # smoothing 0.5: the servos aim between the two actions' targets (~ q_ref), not at -0.5's
-    s, scale = cfg.action.smoothing, cfg.action.scale
-    k = int(state.info["frame"]) - 1
-    q_ref = env.bank.qpos[0, k]
-    prev_ref = env.bank.qpos[0, k - 1]
-    expect = s * (q_ref - 0.5 * scale) + (1 - s) * (prev_ref + 0.5 * scale)
-    np.testing.assert_allclose(state.info["target"], expect, atol=1e-5)
+    # smoothing 0.5: the residual is a blend of both actions' (the filter started from 0)
+    q_ref = env.bank.qpos[0, int(state.info["frame"]) - 1]
+    residual = scale * (s * -0.5 + (1 - s) * s * 0.5)
+    np.testing.assert_allclose(state.info["target"], q_ref + residual, atol=1e-5)
 
 
 def test_study_reward_terms_max_at_zero_and_decreasing():
@@ -286,6 +297,10 @@ def test_bad_configs_get_clear_errors():
         default_config("study", ["action.num_joints=7"])
     with pytest.raises(ConfigError, match="obs.servo_target"):
         default_config("study", ["obs.servo_target=true"])
+    with pytest.raises(ConfigError, match="action.smoothing_on must be one of target, residual"):
+        default_config("improved", ["action.smoothing_on=servo"])
+    with pytest.raises(ConfigError, match="smoothing_on=residual needs action.kind=residual"):
+        default_config("study", ["action.smoothing_on=residual"])
     for bounds in ("[0.9]", "[0.9,1.0,1.1]", "[1.1,0.9]", "[0,1]"):  # [low, high], 0 < low <= high
         with pytest.raises(ConfigError, match=r"randomize.mass_scale must be \[low, high\]"):
             default_config("improved", [f"randomize.mass_scale={bounds}"])

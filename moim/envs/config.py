@@ -23,6 +23,7 @@ PRESETS = ("improved", "study")
 OBS_KINDS = ("improved", "study")
 REWARD_KINDS = ("improved", "study")
 ACTION_KINDS = ("residual", "absolute")
+SMOOTHING_ON = ("target", "residual")
 STUDY_NORMALISE = ("whole", "per_part", "none")
 
 # Names of the reward terms of each reward kind (every one is logged as reward/<name>).
@@ -57,6 +58,9 @@ def _study() -> dict[str, Any]:
             "num_joints": 6,  # joints driven by the policy; the others hold 0 [rad]
             "scale": 2.0 * math.pi,  # tanh output [-1, 1] -> [-2 pi, 2 pi] rad
             "smoothing": 0.03,  # a_hat = s a + (1 - s) a_hat; 1.0 = no smoothing
+            # what the low-pass filters: the whole servo target, or (action.kind=residual)
+            # only the residual, so that the reference reaches the servos without lag
+            "smoothing_on": "target",
             "latency_steps": 0,  # 1: the servos get the previous step's target
         },
         "obs": {
@@ -105,6 +109,7 @@ def _improved() -> dict[str, Any]:
         # low-pass on the servo targets (a_hat = 0.5 a + 0.5 a_hat): without it the policy
         # chatters (joint jerk 4.9k rad/s^3 vs 27 with it on the sample; BENCHMARKS.md)
         "smoothing": 0.5,
+        "smoothing_on": "target",
         "latency_steps": 0,
     }
     cfg["obs"] = {
@@ -169,6 +174,13 @@ def validate(cfg: ConfigDict) -> None:
             raise ConfigError(f"{key} must be >= 1, got {_get(cfg, key)}")
     if not 0.0 < cfg.action.smoothing <= 1.0:
         raise ConfigError(f"action.smoothing must be in (0, 1], got {cfg.action.smoothing}")
+    smoothing_on = cfg.action.get("smoothing_on", "target")  # older run configs lack it
+    if smoothing_on not in SMOOTHING_ON:
+        raise ConfigError(
+            f"action.smoothing_on must be one of {', '.join(SMOOTHING_ON)}, got {smoothing_on!r}"
+        )
+    if smoothing_on == "residual" and cfg.action.kind != "residual":
+        raise ConfigError("action.smoothing_on=residual needs action.kind=residual")
     if cfg.action.latency_steps not in (0, 1):
         raise ConfigError(f"action.latency_steps must be 0 or 1, got {cfg.action.latency_steps}")
     if cfg.obs.kind == "study" and cfg.action.num_joints != 6:

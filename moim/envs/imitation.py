@@ -79,6 +79,7 @@ class ImitationEnv(Env):
         self._future = np.asarray(config.obs.future_frames, int)
         # run configs written before the option existed lack it (off)
         self._obs_servo_target = bool(config.obs.get("servo_target", False))
+        self._smooth_residual = config.action.get("smoothing_on", "target") == "residual"
         self._jw = jnp.asarray(config.reward.joint_weights, jnp.float32)
         self._scales = {
             k: float(config.reward.scales.get(k, 0.0)) for k in REWARD_TERMS[config.reward.kind]
@@ -165,11 +166,18 @@ class ImitationEnv(Env):
         action = jnp.clip(action, -1.0, 1.0)
         target = self._servo_target(action, q_ref)
         s = cfg.action.smoothing
-        smoothed = (
-            jnp.where(info["step_count"] == 0, target, s * target + (1.0 - s) * info["target"])
-            if s < 1.0
-            else target
-        )
+        if s < 1.0 and self._smooth_residual:
+            # low-pass the residual alone: the last step's residual is its target minus the
+            # reference it was built on; the reference passes unfiltered
+            prev_residual = info["target"] - info["prev_q_ref"]
+            blend = q_ref + s * (target - q_ref) + (1.0 - s) * prev_residual
+            smoothed = jnp.where(info["step_count"] == 0, target, blend)
+        elif s < 1.0:
+            smoothed = jnp.where(
+                info["step_count"] == 0, target, s * target + (1.0 - s) * info["target"]
+            )
+        else:
+            smoothed = target
         ctrl_target = info["target"] if cfg.action.latency_steps else smoothed
         model = randomized_model(self._mx, info, cfg.randomize)
         data = state.pipeline_state.replace(
