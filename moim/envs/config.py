@@ -174,11 +174,8 @@ def validate(cfg: ConfigDict) -> None:
             raise ConfigError(f"{key} must be >= 1, got {_get(cfg, key)}")
     if not 0.0 < cfg.action.smoothing <= 1.0:
         raise ConfigError(f"action.smoothing must be in (0, 1], got {cfg.action.smoothing}")
-    smoothing_on = cfg.action.get("smoothing_on", "target")  # older run configs lack it
-    if smoothing_on not in SMOOTHING_ON:
-        raise ConfigError(
-            f"action.smoothing_on must be one of {', '.join(SMOOTHING_ON)}, got {smoothing_on!r}"
-        )
+    # older run configs lack action.smoothing_on
+    smoothing_on = _choice(cfg, "action.smoothing_on", SMOOTHING_ON, default="target")
     if smoothing_on == "residual" and cfg.action.kind != "residual":
         raise ConfigError("action.smoothing_on=residual needs action.kind=residual")
     if cfg.action.latency_steps not in (0, 1):
@@ -231,7 +228,11 @@ def _get(cfg: ConfigDict, dotted: str) -> Any:
     return node
 
 
-def _choice(cfg: ConfigDict, key: str, allowed: tuple[str, ...]) -> None:
-    value = _get(cfg, key)
+def _choice(cfg: ConfigDict, key: str, allowed: tuple[str, ...], default: str | None = None) -> str:
+    """The value at ``key``, one of ``allowed``; ``default`` where the key may be absent."""
+    parent, _, name = key.rpartition(".")
+    node = _get(cfg, parent) if parent else cfg
+    value = node[name] if default is None else node.get(name, default)
     if value not in allowed:
         raise ConfigError(f"{key} must be one of {', '.join(allowed)}; got {value!r}")
+    return value

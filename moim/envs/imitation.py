@@ -166,18 +166,16 @@ class ImitationEnv(Env):
         action = jnp.clip(action, -1.0, 1.0)
         target = self._servo_target(action, q_ref)
         s = cfg.action.smoothing
-        if s < 1.0 and self._smooth_residual:
-            # low-pass the residual alone: the last step's residual is its target minus the
-            # reference it was built on; the reference passes unfiltered
-            prev_residual = info["target"] - info["prev_q_ref"]
-            blend = q_ref + s * (target - q_ref) + (1.0 - s) * prev_residual
-            smoothed = jnp.where(info["step_count"] == 0, target, blend)
-        elif s < 1.0:
-            smoothed = jnp.where(
-                info["step_count"] == 0, target, s * target + (1.0 - s) * info["target"]
-            )
-        else:
-            smoothed = target
+        prev = info["target"]
+        if self._smooth_residual:
+            # low-pass the residual alone: blend with the last target moved along by the
+            # reference's step, so that the reference passes unfiltered
+            prev = prev + q_ref - info["prev_q_ref"]
+        smoothed = (
+            jnp.where(info["step_count"] == 0, target, s * target + (1.0 - s) * prev)
+            if s < 1.0
+            else target
+        )
         ctrl_target = info["target"] if cfg.action.latency_steps else smoothed
         model = randomized_model(self._mx, info, cfg.randomize)
         data = state.pipeline_state.replace(
