@@ -39,6 +39,10 @@ declare -A VARIANTS=(
   [residual_smoothing_0.3_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=2"
   [residual_smoothing_0.2_more_motions]="env.action.smoothing_on=residual env.action.smoothing=0.2"
   [residual_smoothing_0.2_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=1"
+  [residual_smoothing_0.2_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=2"
+  [residual_smoothing_0.2_more_motions_seed3]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=3"
+  # twice the env steps: does the accuracy the strong filter costs come back with training?
+  [residual_smoothing_0.2_more_motions_4M]="env.action.smoothing_on=residual env.action.smoothing=0.2 ppo.num_timesteps=4000000"
 )
 # variants that train on the protocol's eight motions (the three and DeepMimic punch, kick,
 # run, spin, spinkick; none of them unseen) instead of its three
@@ -53,6 +57,9 @@ declare -A TRAIN_SET=(
   [residual_smoothing_0.3_more_motions_seed2]=eight
   [residual_smoothing_0.2_more_motions]=eight
   [residual_smoothing_0.2_more_motions_seed1]=eight
+  [residual_smoothing_0.2_more_motions_seed2]=eight
+  [residual_smoothing_0.2_more_motions_seed3]=eight
+  [residual_smoothing_0.2_more_motions_4M]=eight
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
@@ -62,7 +69,9 @@ names=("$@")
   normal_std_0.1_joint_acc_0.3_more_motions_4M smoothing_0.3_more_motions residual_smoothing_more_motions
   residual_smoothing_more_motions_seed1 residual_smoothing_0.3_more_motions
   residual_smoothing_0.3_more_motions_seed1 residual_smoothing_0.3_more_motions_seed2
-  residual_smoothing_0.2_more_motions residual_smoothing_0.2_more_motions_seed1)
+  residual_smoothing_0.2_more_motions residual_smoothing_0.2_more_motions_seed1
+  residual_smoothing_0.2_more_motions_seed2 residual_smoothing_0.2_more_motions_seed3
+  residual_smoothing_0.2_more_motions_4M)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
