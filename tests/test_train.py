@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -340,6 +342,25 @@ def test_late_learning_rate_reaches_the_late_segments_training(tmp_path, capsys)
     ]
     assert max(moved) < 1e-9  # the policy: Adam steps of ~1e-12
     assert int(second[0].count) > int(first[0].count)  # the normaliser saw the second segment
+    # benchmarks/checkpoint_policy.py: a checkpoint as a policy folder; the last one is the
+    # run's own policy, the first one another
+    spec = importlib.util.spec_from_file_location(
+        "checkpoint_policy", Path(__file__).parents[1] / "benchmarks" / "checkpoint_policy.py"
+    )
+    assert spec is not None and spec.loader is not None
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    final = (tmp_path / "run" / "policy.msgpack").read_bytes()
+    for n in (1024, 2048):
+        tool.write_checkpoint_policy(tmp_path / "run", n, tmp_path / f"at_{n}")
+        assert ((tmp_path / f"at_{n}" / "policy.msgpack").read_bytes() == final) == (n == 2048)
+        assert json.loads((tmp_path / f"at_{n}" / "policy.json").read_text())["env_steps"] == n
+    load_policy(tmp_path / "at_1024")
+    with pytest.raises(
+        InputError, match="no complete checkpoint at 1,000 env steps; there are: 1024, 2048$"
+    ):
+        tool.write_checkpoint_policy(tmp_path / "run", 1000, tmp_path / "at_1000")
+    assert not (tmp_path / "at_1000").exists()
 
 
 _TWO_DEVICES = """
