@@ -29,6 +29,7 @@ declare -A VARIANTS=(
   [normal_std_0.1_joint_acc_0.3_late_lr_1e-4_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=2000000 ppo.num_timesteps=4000000"
   [late_lr_1e-4]="ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=1000000"
   [more_motions]=""
+  [more_motions_seed3]="train.seed=3"
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
   [smoothing_0.3_more_motions]="env.action.smoothing=0.3"
   # the low-pass on the residual alone (the reference reaches the servos without lag)
@@ -48,6 +49,7 @@ declare -A VARIANTS=(
 # run, spin, spinkick; none of them unseen) instead of its three
 declare -A TRAIN_SET=(
   [more_motions]=eight
+  [more_motions_seed3]=eight
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]=eight
   [smoothing_0.3_more_motions]=eight
   [residual_smoothing_more_motions]=eight
