@@ -27,7 +27,7 @@ def write_checkpoint_policy(run: Path, steps: int, out: Path) -> Path:
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
     from moim.train.policy_io import load_params, save_policy
-    from moim.train.trainer import completed_checkpoints
+    from moim.train.trainer import completed_checkpoints, load_checkpoint
 
     run = run.resolve()  # (orbax restores from absolute paths only)
     _, meta, config = load_params(run)  # checks that RUN is a finished run folder
@@ -40,10 +40,7 @@ def write_checkpoint_policy(run: Path, steps: int, out: Path) -> Path:
         )
     if out.exists() and any(out.iterdir()):
         raise InputError(out, "the output folder exists and is not empty")
-    try:
-        params = ppo_checkpoint.load(have[steps])
-    except Exception as e:  # orbax errors of a damaged checkpoint
-        raise InputError(have[steps], f"cannot restore the checkpoint: {e}") from None
+    params = load_checkpoint(ppo_checkpoint, have[steps])  # a damaged one: InputError
     out.mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "references.json", "metrics.jsonl"):
         if (run / name).exists():

@@ -45,24 +45,8 @@ declare -A VARIANTS=(
   # twice the env steps: does the accuracy the strong filter costs come back with training?
   [residual_smoothing_0.2_more_motions_4M]="env.action.smoothing_on=residual env.action.smoothing=0.2 ppo.num_timesteps=4000000"
 )
-# variants that train on the protocol's eight motions (the three and DeepMimic punch, kick,
-# run, spin, spinkick; none of them unseen) instead of its three
-declare -A TRAIN_SET=(
-  [more_motions]=eight
-  [more_motions_seed3]=eight
-  [normal_std_0.1_joint_acc_0.3_more_motions_4M]=eight
-  [smoothing_0.3_more_motions]=eight
-  [residual_smoothing_more_motions]=eight
-  [residual_smoothing_more_motions_seed1]=eight
-  [residual_smoothing_0.3_more_motions]=eight
-  [residual_smoothing_0.3_more_motions_seed1]=eight
-  [residual_smoothing_0.3_more_motions_seed2]=eight
-  [residual_smoothing_0.2_more_motions]=eight
-  [residual_smoothing_0.2_more_motions_seed1]=eight
-  [residual_smoothing_0.2_more_motions_seed2]=eight
-  [residual_smoothing_0.2_more_motions_seed3]=eight
-  [residual_smoothing_0.2_more_motions_4M]=eight
-)
+# variants named *more_motions* train on the protocol's eight motions (the three and DeepMimic
+# punch, kick, run, spin, spinkick; none of them unseen) instead of its three
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
   normal_std_0.1 normal_std_0.3 normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
@@ -82,7 +66,9 @@ for name in "${names[@]}"; do
   [ -n "${VARIANTS[$name]+set}" ] || { echo "unknown variant $name" >&2; exit 2; }
   sets=()
   for kv in ${VARIANTS[$name]}; do sets+=(--set "$kv"); done
-  train_refs=$(refs "${TRAIN_SET[$name]:-three}")
+  motions=three
+  [[ $name == *more_motions* ]] && motions=eight
+  train_refs=$(refs "$motions")
   read -r -a trained <<< "$train_refs"
   run="$OUT/$name/run"
   [ -f "$run/final.json" ] || "$BIN/python" -m moim.train --quiet --out "$run" \

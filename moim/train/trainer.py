@@ -378,7 +378,7 @@ def _check_devices(cfg: ConfigDict) -> None:
         )
 
 
-def _load_checkpoint(ppo_checkpoint, path: Path):
+def load_checkpoint(ppo_checkpoint, path: Path):
     """A checkpoint's parameters; an unreadable one is an InputError naming it."""
     try:
         return ppo_checkpoint.load(path)
@@ -512,7 +512,7 @@ def _train(
     first = max((i + 1 for i, b in enumerate(bounds) if b in have), default=0)  # complete
     step = bounds[first - 1] if first else 0
     restore = have.get(step, have.get(0))  # None: Brax's initialisation (0: older runs')
-    restore_params = _load_checkpoint(ppo_checkpoint, restore) if restore else None
+    restore_params = load_checkpoint(ppo_checkpoint, restore) if restore else None
     fresh = not (run_dir / "config.json").exists()
     existed = {f.name for f in run_dir.iterdir()}  # the lock made the folder if it was new
     if note:
