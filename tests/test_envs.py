@@ -436,13 +436,25 @@ def test_offset_augmentation_keeps_speeds_and_limits_and_the_originals_first():
     )
 
 
-def test_rollout_compiles_once_per_policy(improved):
-    from moim.envs.rollout import _scan_fn, replay_policy, rollout
+def test_rollout_compiles_once_per_policy(improved, monkeypatch):
+    """Clips of different lengths run in fixed chunks through one compiled scan, and the
+    chunked rollout equals one scan over the whole clip."""
+    import moim.envs.rollout as ro
 
     env, _, _ = improved
-    policy = replay_policy(env)
-    a = rollout(env, policy, reference_index=1)
-    assert _scan_fn(env, policy) is _scan_fn(env, policy)
-    b = rollout(env, policy, reference_index=1)
+    monkeypatch.setattr(ro, "CHUNK_STEPS", 16)  # 24 and 39 steps: 2 and 3 chunks, cut
+    policy = ro.replay_policy(env)
+    a = ro.rollout(env, policy, reference_index=1)
+    assert ro._scan_fn(env, policy) is ro._scan_fn(env, policy)
+    b = ro.rollout(env, policy, reference_index=1)
     np.testing.assert_array_equal(a.qpos, b.qpos)
     assert a.num_steps == 24
+    c = ro.rollout(env, policy, reference_index=0)
+    assert c.num_steps == 39
+    assert ro._scan_fn(env, policy)._cache_size() == 1  # one program for both lengths
+    # the same scan over the whole clip at once (a program of its own)
+    state0 = env.reset_at(0, 0, jax.random.PRNGKey(0), noise=False)
+    keys = jax.random.split(jax.random.PRNGKey(0), 39)
+    _, whole = ro._scan_fn(env, policy)(state0, keys)
+    np.testing.assert_array_equal(np.asarray(whole["qpos"]), c.qpos)
+    np.testing.assert_array_equal(np.asarray(whole["site_pos"]), c.site_pos)

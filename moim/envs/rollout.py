@@ -21,6 +21,12 @@ from moim.motion.rollout import Rollout
 
 PolicyFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs, rng) -> action in [-1, 1]
 
+# Control steps per call of the compiled scan. A rollout runs its clip in chunks of this many
+# steps (the last one padded and cut), so one program serves clips of every length: compiled
+# per length, each program held its own copy of the env's reference bank, and the final
+# evaluation of a fourteen-motion run (16 augmented copies each) ran out of 24 GiB.
+CHUNK_STEPS = 128
+
 
 def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
     """The PD-replay baseline as a policy of the env state: the servos get the reference
@@ -42,8 +48,8 @@ def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
 
 
 def _scan_fn(env: ImitationEnv, policy_fn) -> Callable:
-    """``jit(scan(step))`` for (env, policy), built once and kept on the env, so rollouts of
-    clips of equal length (and repeated evaluations) do not compile again."""
+    """``jit(scan(step))`` over :data:`CHUNK_STEPS` steps for (env, policy), built once and
+    kept on the env, so rollouts of any clip (and repeated evaluations) do not compile again."""
     cache = env.__dict__.setdefault("_rollout_fns", {})
     key = id(policy_fn)
     if key in cache and cache[key][0] is policy_fn:
@@ -96,8 +102,15 @@ def rollout(
     )
 
     keys = jax.random.split(jax.random.PRNGKey(seed), num_steps)
-    _, rows = _scan_fn(env, policy_fn)(state0, keys)
-    rows = jax.tree.map(np.asarray, rows)
+    chunks = -(-num_steps // CHUNK_STEPS)
+    pad = chunks * CHUNK_STEPS - num_steps  # steps past the clip's end, run and then cut
+    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)])
+    scan = _scan_fn(env, policy_fn)
+    state, parts = state0, []
+    for c in range(chunks):
+        state, part = scan(state, keys[c * CHUNK_STEPS : (c + 1) * CHUNK_STEPS])
+        parts.append(jax.device_get(part))
+    rows = jax.tree.map(lambda *xs: np.concatenate(xs)[:num_steps], *parts)
     frames = rows["frame"]
     clip = reference_index
     bank = env.bank
