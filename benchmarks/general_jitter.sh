@@ -30,6 +30,7 @@ declare -A VARIANTS=(
   [late_lr_1e-4]="ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=1000000"
   [more_motions]=""
   [more_motions_seed3]="train.seed=3"
+  [more_motions_seed4]="train.seed=4"
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
   [smoothing_0.3_more_motions]="env.action.smoothing=0.3"
   # the low-pass on the residual alone (the reference reaches the servos without lag)
@@ -42,11 +43,16 @@ declare -A VARIANTS=(
   [residual_smoothing_0.2_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=1"
   [residual_smoothing_0.2_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=2"
   [residual_smoothing_0.2_more_motions_seed3]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=3"
+  [residual_smoothing_0.2_more_motions_seed4]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=4"
   # twice the env steps: does the accuracy the strong filter costs come back with training?
   [residual_smoothing_0.2_more_motions_4M]="env.action.smoothing_on=residual env.action.smoothing=0.2 ppo.num_timesteps=4000000"
+  [fourteen_motions]=""
+  [residual_smoothing_0.2_fourteen_motions]="env.action.smoothing_on=residual env.action.smoothing=0.2"
 )
 # variants named *more_motions* train on the protocol's eight motions (the three and DeepMimic
-# punch, kick, run, spin, spinkick; none of them unseen) instead of its three
+# punch, kick, run, spin, spinkick; none of them unseen) instead of its three, *fourteen_motions*
+# on its fourteen (the eight and DeepMimic backflip, cartwheel, crawl, getup_facedown,
+# getup_faceup, roll)
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
   normal_std_0.1 normal_std_0.3 normal_std_0.1_4M normal_std_0.1_joint_acc_0.3_4M
@@ -57,7 +63,8 @@ names=("$@")
   residual_smoothing_0.3_more_motions_seed1 residual_smoothing_0.3_more_motions_seed2
   residual_smoothing_0.2_more_motions residual_smoothing_0.2_more_motions_seed1
   residual_smoothing_0.2_more_motions_seed2 residual_smoothing_0.2_more_motions_seed3
-  residual_smoothing_0.2_more_motions_4M)
+  residual_smoothing_0.2_more_motions_4M more_motions_seed3 more_motions_seed4
+  residual_smoothing_0.2_more_motions_seed4 fourteen_motions residual_smoothing_0.2_fourteen_motions)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
@@ -68,6 +75,7 @@ for name in "${names[@]}"; do
   for kv in ${VARIANTS[$name]}; do sets+=(--set "$kv"); done
   motions=three
   [[ $name == *more_motions* ]] && motions=eight
+  [[ $name == *fourteen_motions* ]] && motions=fourteen
   train_refs=$(refs "$motions")
   read -r -a trained <<< "$train_refs"
   run="$OUT/$name/run"

@@ -1,14 +1,14 @@
 """The generalisation protocol: train on a set of motions, evaluate on motions never trained on.
 
     python benchmarks/generalisation.py prepare [--dir out/generalisation/refs]
-    python benchmarks/generalisation.py references {eight,three,unseen} [--dir ...]
+    python benchmarks/generalisation.py references {eight,three,fourteen,unseen} [--dir ...]
     python benchmarks/generalisation.py evaluate --run RUN [--study-run RUN]
-        [--train-set {eight,three}] [--out DIR]
+        [--train-set {eight,three,fourteen}] [--out DIR]
 
 ``prepare`` retargets (improved mode) every motion of :mod:`moim.eval.protocol` from the
 bundled samples: training = the study's video sample + DeepMimic dance_a + dance_b (the set
 ``three``) and DeepMimic punch, kick, run, spin, spinkick (with the three: ``eight``, the
-shipped policy's set); unseen = the C3D box lift, the BVH jump, DeepMimic walk and jump, and
+shipped policy's set; with the eight and the six whole-body DeepMimic clips: ``fourteen``); unseen = the C3D box lift, the BVH jump, DeepMimic walk and jump, and
 the two bundled videos (``moim extract`` first). Files that exist are kept.
 
 ``references`` prints the reference files of a training set or of the unseen motions on one

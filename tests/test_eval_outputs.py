@@ -320,7 +320,7 @@ def test_protocol_prepare_retargets_the_motions_named_once(tmp_path):
 def test_protocol_training_sets_never_hold_an_unseen_motion():
     """Every training set of the protocol is disjoint from its unseen motions, by name and by
     file content (a copied clip under a new name would still be an unseen motion trained on);
-    ``eight`` holds ``three``."""
+    ``eight`` holds ``three`` and ``fourteen`` holds ``eight``."""
     import hashlib
 
     from moim.eval import protocol
@@ -330,6 +330,7 @@ def test_protocol_training_sets_never_hold_an_unseen_motion():
 
     unseen = {digest(p) for p in protocol.UNSEEN.values()}
     assert list(protocol.TRAIN_SETS["eight"])[:3] == list(protocol.TRAIN_SETS["three"])
+    assert list(protocol.TRAIN_SETS["fourteen"])[:8] == list(protocol.TRAIN_SETS["eight"])
     for name, motions in protocol.TRAIN_SETS.items():
         assert not set(motions) & set(protocol.UNSEEN), name
         digests = [digest(p) for p in motions.values()]

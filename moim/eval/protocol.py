@@ -1,9 +1,10 @@
 """The generalisation protocol: which motions a policy trains on and which it never sees.
 
-Training, two sets (:data:`TRAIN_SETS`): ``three`` = the study's own video sample + DeepMimic
+Training, three sets (:data:`TRAIN_SETS`): ``three`` = the study's own video sample + DeepMimic
 dance_a + dance_b (:data:`TRAIN`, the protocol's set from the start); ``eight`` = those and
 DeepMimic punch, kick, run, spin and spinkick (:data:`MORE_TRAIN`), the shipped general
-policy's set. Unseen: the C3D box lift, the BVH jump, DeepMimic walk and jump, and the two
+policy's set; ``fourteen`` = the eight and the six other DeepMimic clips (backflip, cartwheel,
+crawl, getup_facedown, getup_faceup, roll: :data:`WHOLE_BODY_TRAIN`). Unseen: the C3D box lift, the BVH jump, DeepMimic walk and jump, and the two
 bundled videos. All come from ``data/samples/`` (PROVENANCE.md there) and are retargeted with
 moim's improved mode. :func:`prepare` writes the reference files once and reuses them
 afterwards.
@@ -26,7 +27,16 @@ MORE_TRAIN: dict[str, Path] = {
     f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
     for clip in ("punch", "kick", "run", "spin", "spinkick")
 }
-TRAIN_SETS: dict[str, dict[str, Path]] = {"three": TRAIN, "eight": {**TRAIN, **MORE_TRAIN}}
+# The remaining DeepMimic clips, whole-body moves unlike any unseen motion (none of them unseen).
+WHOLE_BODY_TRAIN: dict[str, Path] = {
+    f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
+    for clip in ("backflip", "cartwheel", "crawl", "getup_facedown", "getup_faceup", "roll")
+}
+TRAIN_SETS: dict[str, dict[str, Path]] = {
+    "three": TRAIN,
+    "eight": {**TRAIN, **MORE_TRAIN},
+    "fourteen": {**TRAIN, **MORE_TRAIN, **WHOLE_BODY_TRAIN},
+}
 UNSEEN: dict[str, Path] = {
     "c3d_box_lift": SAMPLES_DIR / "mocap" / "pyomeca_markers_analogs.c3d",
     "bvh_jump": SAMPLES_DIR / "mocap" / "xia_neutral_16_000.bvh",
@@ -55,7 +65,7 @@ def prepare(ref_dir: str | Path, names: list[str] | None = None) -> dict[str, Pa
 
     ref_dir = Path(ref_dir)
     ref_dir.mkdir(parents=True, exist_ok=True)
-    sources = {**TRAIN_SETS["eight"], **UNSEEN}
+    sources = {**TRAIN_SETS["fourteen"], **UNSEEN}
     out: dict[str, Path] = {}
     for name in names or list(sources):
         ref = ref_dir / f"{name}.npz"
