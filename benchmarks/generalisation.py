@@ -8,8 +8,9 @@
 ``prepare`` retargets (improved mode) every motion of :mod:`moim.eval.protocol` from the
 bundled samples: training = the study's video sample + DeepMimic dance_a + dance_b (the set
 ``three``) and DeepMimic punch, kick, run, spin, spinkick (with the three: ``eight``, the
-shipped policy's set; with the eight and the six whole-body DeepMimic clips: ``fourteen``); unseen = the C3D box lift, the BVH jump, DeepMimic walk and jump, and
-the two bundled videos (``moim extract`` first). Files that exist are kept.
+shipped policy's set; with the eight and the six whole-body DeepMimic clips: ``fourteen``);
+unseen = the C3D box lift, the BVH jump, DeepMimic walk and jump, and the two bundled videos
+(``moim extract`` first). Files that exist are kept.
 
 ``references`` prints the reference files of a training set or of the unseen motions on one
 line (made when missing), for ``moim train --reference``.

@@ -4,10 +4,10 @@ Training, three sets (:data:`TRAIN_SETS`): ``three`` = the study's own video sam
 dance_a + dance_b (:data:`TRAIN`, the protocol's set from the start); ``eight`` = those and
 DeepMimic punch, kick, run, spin and spinkick (:data:`MORE_TRAIN`), the shipped general
 policy's set; ``fourteen`` = the eight and the six other DeepMimic clips (backflip, cartwheel,
-crawl, getup_facedown, getup_faceup, roll: :data:`WHOLE_BODY_TRAIN`). Unseen: the C3D box lift, the BVH jump, DeepMimic walk and jump, and the two
-bundled videos. All come from ``data/samples/`` (PROVENANCE.md there) and are retargeted with
-moim's improved mode. :func:`prepare` writes the reference files once and reuses them
-afterwards.
+crawl, getup_facedown, getup_faceup, roll: :data:`WHOLE_BODY_TRAIN`). Unseen: the C3D box
+lift, the BVH jump, DeepMimic walk and jump, and the two bundled videos. All come from
+``data/samples/`` (PROVENANCE.md there) and are retargeted with moim's improved mode.
+:func:`prepare` writes the reference files once and reuses them afterwards.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ MORE_TRAIN: dict[str, Path] = {
     f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
     for clip in ("punch", "kick", "run", "spin", "spinkick")
 }
-# The remaining DeepMimic clips, whole-body moves unlike any unseen motion (none of them unseen).
+# The other DeepMimic clips, whole-body moves (none of them unseen).
 WHOLE_BODY_TRAIN: dict[str, Path] = {
     f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
     for clip in ("backflip", "cartwheel", "crawl", "getup_facedown", "getup_faceup", "roll")
