@@ -91,8 +91,9 @@ bench: setup
 	MUJOCO_GL=egl $(BIN)/python benchmarks/bench_eval.py
 
 # The generalisation protocol (BENCHMARKS.md): train on its eight motions (TRAIN_SET=three: the
-# sample + dance_a + dance_b alone; TRAIN_SET=fourteen: six whole-body clips more), evaluate on the unseen motions beside PD replay and the
-# study-configuration policy trained on the same motions.
+# sample + dance_a + dance_b alone; TRAIN_SET=fourteen: six whole-body clips more), evaluate on
+# the unseen motions beside PD replay and the study-configuration policy trained on the same
+# motions.
 TRAIN_SET ?= eight
 generalisation: setup
 	$(BIN)/python benchmarks/generalisation.py prepare
