@@ -13,6 +13,8 @@ shift || true
 BIN=.venv/bin
 # a Gaussian policy that starts as the replay with little exploration noise (std 0.1)
 GAUSS="ppo.network.distribution=normal ppo.network.init_noise_std=0.1 ppo.network.mean_init_std=0.001"
+# the low-pass on the policy's residual alone, at s = 0.2
+RESIDUAL_02="env.action.smoothing_on=residual env.action.smoothing=0.2"
 declare -A VARIANTS=(
   [default]=""
   [action_rate_sigma_0.1]="env.reward.sigmas.action_rate=0.1"
@@ -39,17 +41,17 @@ declare -A VARIANTS=(
   [residual_smoothing_0.3_more_motions]="env.action.smoothing_on=residual env.action.smoothing=0.3"
   [residual_smoothing_0.3_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=1"
   [residual_smoothing_0.3_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=2"
-  [residual_smoothing_0.2_more_motions]="env.action.smoothing_on=residual env.action.smoothing=0.2"
-  [residual_smoothing_0.2_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=1"
-  [residual_smoothing_0.2_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=2"
-  [residual_smoothing_0.2_more_motions_seed3]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=3"
-  [residual_smoothing_0.2_more_motions_seed4]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=4"
+  [residual_smoothing_0.2_more_motions]="$RESIDUAL_02"
+  [residual_smoothing_0.2_more_motions_seed1]="$RESIDUAL_02 train.seed=1"
+  [residual_smoothing_0.2_more_motions_seed2]="$RESIDUAL_02 train.seed=2"
+  [residual_smoothing_0.2_more_motions_seed3]="$RESIDUAL_02 train.seed=3"
+  [residual_smoothing_0.2_more_motions_seed4]="$RESIDUAL_02 train.seed=4"
   # twice the env steps: does the accuracy the strong filter costs come back with training?
-  [residual_smoothing_0.2_more_motions_4M]="env.action.smoothing_on=residual env.action.smoothing=0.2 ppo.num_timesteps=4000000"
+  [residual_smoothing_0.2_more_motions_4M]="$RESIDUAL_02 ppo.num_timesteps=4000000"
   [fourteen_motions]=""
-  [residual_smoothing_0.2_fourteen_motions]="env.action.smoothing_on=residual env.action.smoothing=0.2"
-  [residual_smoothing_0.2_fourteen_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=1"
-  [residual_smoothing_0.2_fourteen_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.2 train.seed=2"
+  [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
+  [residual_smoothing_0.2_fourteen_motions_seed1]="$RESIDUAL_02 train.seed=1"
+  [residual_smoothing_0.2_fourteen_motions_seed2]="$RESIDUAL_02 train.seed=2"
 )
 # variants named *more_motions* train on the protocol's eight motions (the three and DeepMimic
 # punch, kick, run, spin, spinkick; none of them unseen) instead of its three, *fourteen_motions*

@@ -16,6 +16,12 @@ from pathlib import Path
 
 from moim.paths import SAMPLES_DIR
 
+
+def _deepmimic(*clips: str) -> dict[str, Path]:
+    """``deepmimic_<clip>`` -> the bundled ``humanoid3d_<clip>.txt`` of each clip."""
+    return {f"deepmimic_{c}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{c}.txt" for c in clips}
+
+
 TRAIN: dict[str, Path] = {
     "sample": SAMPLES_DIR / "seed" / "sample_video_h36m17_3d.npz",
     "deepmimic_dance_a": SAMPLES_DIR / "deepmimic" / "humanoid3d_dance_a.txt",
@@ -23,15 +29,11 @@ TRAIN: dict[str, Path] = {
 }
 # More training motions (none of them unseen): at the same training budget the policy trained
 # on all eight tracks the unseen motions better than on the three (BENCHMARKS.md).
-MORE_TRAIN: dict[str, Path] = {
-    f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
-    for clip in ("punch", "kick", "run", "spin", "spinkick")
-}
+MORE_TRAIN: dict[str, Path] = _deepmimic("punch", "kick", "run", "spin", "spinkick")
 # The other DeepMimic clips, whole-body moves (none of them unseen).
-WHOLE_BODY_TRAIN: dict[str, Path] = {
-    f"deepmimic_{clip}": SAMPLES_DIR / "deepmimic" / f"humanoid3d_{clip}.txt"
-    for clip in ("backflip", "cartwheel", "crawl", "getup_facedown", "getup_faceup", "roll")
-}
+WHOLE_BODY_TRAIN: dict[str, Path] = _deepmimic(
+    "backflip", "cartwheel", "crawl", "getup_facedown", "getup_faceup", "roll"
+)
 TRAIN_SETS: dict[str, dict[str, Path]] = {
     "three": TRAIN,
     "eight": {**TRAIN, **MORE_TRAIN},
@@ -65,7 +67,7 @@ def prepare(ref_dir: str | Path, names: list[str] | None = None) -> dict[str, Pa
 
     ref_dir = Path(ref_dir)
     ref_dir.mkdir(parents=True, exist_ok=True)
-    sources = {**TRAIN_SETS["fourteen"], **UNSEEN}
+    sources = {k: p for s in TRAIN_SETS.values() for k, p in s.items()} | UNSEEN
     out: dict[str, Path] = {}
     for name in names or list(sources):
         ref = ref_dir / f"{name}.npz"
