@@ -9,6 +9,8 @@ reference itself (zero residual for residual actions, q_ref / scale for absolute
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -28,6 +30,26 @@ PolicyFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs, rng) -> action i
 CHUNK_STEPS = 128
 
 
+def _bank_arrays(env: ImitationEnv) -> tuple[jax.Array, ...]:
+    b = env.bank
+    return (b.qpos, b.qvel, b.site_pos, b.link_pos, b.lengths)
+
+
+def _with_bank(env: ImitationEnv, arrays: tuple[jax.Array, ...]) -> ImitationEnv:
+    """A shallow copy of ``env`` that reads its reference bank from ``arrays``.
+
+    The rollout programs take the bank as an argument this way instead of closing over it:
+    closed over, JAX embeds it in the program as a constant, so each program and each of its
+    persistent-cache entries held a copy (~0.6 GB for the fourteen-motion bank) and XLA spent
+    its compile time folding through it (BENCHMARKS.md, "Evaluation")."""
+    local = copy.copy(env)
+    qpos, qvel, site_pos, link_pos, lengths = arrays
+    local.__dict__["bank"] = dataclasses.replace(
+        env.bank, qpos=qpos, qvel=qvel, site_pos=site_pos, link_pos=link_pos, lengths=lengths
+    )
+    return local
+
+
 def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
     """The PD-replay baseline as a policy of the env state: the servos get the reference
     frame being scored (zero residual, or q_ref / scale for absolute actions). The env's own
@@ -36,12 +58,13 @@ def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
     na, scale = env.action_size, float(env.config.action.scale)
     residual = env.config.action.kind == "residual"
 
-    def act(state, rng) -> jax.Array:
+    def act(state, rng, bank=None) -> jax.Array:
         if residual:
             return jnp.zeros(na)
+        bank = env.bank if bank is None else bank  # rollout passes the bank it was given
         clip = state.info["clip"]
-        k = jnp.minimum(state.info["frame"], env.bank.lengths[clip] - 1)
-        return env.bank.qpos[clip, k, :na] / scale
+        k = jnp.minimum(state.info["frame"], bank.lengths[clip] - 1)
+        return bank.qpos[clip, k, :na] / scale
 
     act.needs_state = True  # type: ignore[attr-defined]
     return act
@@ -49,25 +72,34 @@ def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
 
 def _scan_fn(env: ImitationEnv, policy_fn) -> Callable:
     """``jit(scan(step))`` over :data:`CHUNK_STEPS` steps for (env, policy), built once and
-    kept on the env, so rollouts of any clip (and repeated evaluations) do not compile again."""
+    kept on the env, so rollouts of any clip (and repeated evaluations) do not compile again.
+    It takes the env's reference bank as its first argument (:func:`_with_bank`)."""
     cache = env.__dict__.setdefault("_rollout_fns", {})
     key = id(policy_fn)
     if key in cache and cache[key][0] is policy_fn:
         return cache[key][1]
     needs_state = getattr(policy_fn, "needs_state", False)
 
-    def body(state, rng):
-        action = policy_fn(state, rng) if needs_state else policy_fn(state.obs, rng)
-        k = jnp.minimum(state.info["frame"], env.bank.lengths[state.info["clip"]] - 1)
-        nxt = env.step(state, action)
-        row = env.robot_state(nxt.pipeline_state)
-        row["frame"] = k
-        row["reward_terms"] = {
-            n[len("reward/") :]: v for n, v in nxt.metrics.items() if n.startswith("reward/")
-        }
-        return nxt, row
+    def run(arrays, state, keys):
+        local = _with_bank(env, arrays)
 
-    fn = jax.jit(lambda s, k: jax.lax.scan(body, s, k))
+        def body(state, rng):
+            if needs_state:
+                action = policy_fn(state, rng, local.bank)
+            else:
+                action = policy_fn(state.obs, rng)
+            k = jnp.minimum(state.info["frame"], local.bank.lengths[state.info["clip"]] - 1)
+            nxt = local.step(state, action)
+            row = local.robot_state(nxt.pipeline_state)
+            row["frame"] = k
+            row["reward_terms"] = {
+                n[len("reward/") :]: v for n, v in nxt.metrics.items() if n.startswith("reward/")
+            }
+            return nxt, row
+
+        return jax.lax.scan(body, state, keys)
+
+    fn = jax.jit(run)
     cache[key] = (policy_fn, fn)  # the policy is kept alive, so its id stays unique
     return fn
 
@@ -96,9 +128,13 @@ def rollout(
     available = length - start_frame - env._lead
     num_steps = available if num_steps is None else min(int(num_steps), available)
     if "_reset_at_jit" not in env.__dict__:
-        env.__dict__["_reset_at_jit"] = jax.jit(env.reset_at, static_argnames=("noise",))
+        env.__dict__["_reset_at_jit"] = jax.jit(
+            lambda arrays, *a, noise: _with_bank(env, arrays).reset_at(*a, noise=noise),
+            static_argnames=("noise",),
+        )
+    arrays = _bank_arrays(env)
     state0 = env.__dict__["_reset_at_jit"](
-        reference_index, start_frame, jax.random.PRNGKey(seed), noise=False
+        arrays, reference_index, start_frame, jax.random.PRNGKey(seed), noise=False
     )
 
     keys = jax.random.split(jax.random.PRNGKey(seed), num_steps)
@@ -108,7 +144,7 @@ def rollout(
     scan = _scan_fn(env, policy_fn)
     state, parts = state0, []
     for c in range(chunks):
-        state, part = scan(state, keys[c * CHUNK_STEPS : (c + 1) * CHUNK_STEPS])
+        state, part = scan(arrays, state, keys[c * CHUNK_STEPS : (c + 1) * CHUNK_STEPS])
         parts.append(jax.device_get(part))
     rows = jax.tree.map(lambda *xs: np.concatenate(xs)[:num_steps], *parts)
     frames = rows["frame"]
