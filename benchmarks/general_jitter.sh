@@ -52,6 +52,8 @@ declare -A VARIANTS=(
   [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
   [residual_smoothing_0.2_fourteen_motions_seed1]="$RESIDUAL_02 train.seed=1"
   [residual_smoothing_0.2_fourteen_motions_seed2]="$RESIDUAL_02 train.seed=2"
+  [residual_smoothing_0.2_fourteen_motions_seed3]="$RESIDUAL_02 train.seed=3"
+  [residual_smoothing_0.2_fourteen_motions_seed4]="$RESIDUAL_02 train.seed=4"
 )
 # variants named *more_motions* train on the protocol's eight motions (the three and DeepMimic
 # punch, kick, run, spin, spinkick; none of them unseen) instead of its three, *fourteen_motions*
@@ -70,7 +72,8 @@ names=("$@")
   residual_smoothing_0.2_more_motions_4M more_motions_seed3 more_motions_seed4
   residual_smoothing_0.2_more_motions_seed4 fourteen_motions
   residual_smoothing_0.2_fourteen_motions residual_smoothing_0.2_fourteen_motions_seed1
-  residual_smoothing_0.2_fourteen_motions_seed2)
+  residual_smoothing_0.2_fourteen_motions_seed2 residual_smoothing_0.2_fourteen_motions_seed3
+  residual_smoothing_0.2_fourteen_motions_seed4)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
