@@ -54,7 +54,8 @@ def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
     """The PD-replay baseline as a policy of the env state: the servos get the reference
     frame being scored (zero residual, or q_ref / scale for absolute actions). The env's own
     ``action.smoothing`` still applies: build the env with ``action.smoothing=1`` for the
-    unsmoothed replay. :func:`rollout` passes it the state instead of the observation."""
+    unsmoothed replay. :func:`rollout` passes it the state (and the bank) instead of the
+    observation."""
     na, scale = env.action_size, float(env.config.action.scale)
     residual = env.config.action.kind == "residual"
 
