@@ -49,6 +49,8 @@ declare -A VARIANTS=(
   # twice the env steps: does the accuracy the strong filter costs come back with training?
   [residual_smoothing_0.2_more_motions_4M]="$RESIDUAL_02 ppo.num_timesteps=4000000"
   [fourteen_motions]=""
+  [fourteen_motions_seed1]="train.seed=1"
+  [fourteen_motions_seed2]="train.seed=2"
   [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
   [residual_smoothing_0.2_fourteen_motions_seed1]="$RESIDUAL_02 train.seed=1"
   [residual_smoothing_0.2_fourteen_motions_seed2]="$RESIDUAL_02 train.seed=2"
@@ -73,7 +75,7 @@ names=("$@")
   residual_smoothing_0.2_more_motions_seed4 fourteen_motions
   residual_smoothing_0.2_fourteen_motions residual_smoothing_0.2_fourteen_motions_seed1
   residual_smoothing_0.2_fourteen_motions_seed2 residual_smoothing_0.2_fourteen_motions_seed3
-  residual_smoothing_0.2_fourteen_motions_seed4)
+  residual_smoothing_0.2_fourteen_motions_seed4 fourteen_motions_seed1 fourteen_motions_seed2)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
