@@ -31,35 +31,20 @@ declare -A VARIANTS=(
   [normal_std_0.1_joint_acc_0.3_late_lr_1e-4_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=2000000 ppo.num_timesteps=4000000"
   [late_lr_1e-4]="ppo.late_learning_rate=0.0001 ppo.late_learning_rate_from=1000000"
   [more_motions]=""
-  [more_motions_seed3]="train.seed=3"
-  [more_motions_seed4]="train.seed=4"
   [normal_std_0.1_joint_acc_0.3_more_motions_4M]="$GAUSS env.reward.scales.joint_acc=0.3 ppo.num_timesteps=4000000"
   [smoothing_0.3_more_motions]="env.action.smoothing=0.3"
   # the low-pass on the residual alone (the reference reaches the servos without lag)
   [residual_smoothing_more_motions]="env.action.smoothing_on=residual"
-  [residual_smoothing_more_motions_seed1]="env.action.smoothing_on=residual train.seed=1"
   [residual_smoothing_0.3_more_motions]="env.action.smoothing_on=residual env.action.smoothing=0.3"
-  [residual_smoothing_0.3_more_motions_seed1]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=1"
-  [residual_smoothing_0.3_more_motions_seed2]="env.action.smoothing_on=residual env.action.smoothing=0.3 train.seed=2"
   [residual_smoothing_0.2_more_motions]="$RESIDUAL_02"
-  [residual_smoothing_0.2_more_motions_seed1]="$RESIDUAL_02 train.seed=1"
-  [residual_smoothing_0.2_more_motions_seed2]="$RESIDUAL_02 train.seed=2"
-  [residual_smoothing_0.2_more_motions_seed3]="$RESIDUAL_02 train.seed=3"
-  [residual_smoothing_0.2_more_motions_seed4]="$RESIDUAL_02 train.seed=4"
   # twice the env steps: does the accuracy the strong filter costs come back with training?
   [residual_smoothing_0.2_more_motions_4M]="$RESIDUAL_02 ppo.num_timesteps=4000000"
   [fourteen_motions]=""
-  [fourteen_motions_seed1]="train.seed=1"
-  [fourteen_motions_seed2]="train.seed=2"
   [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
-  [residual_smoothing_0.2_fourteen_motions_seed1]="$RESIDUAL_02 train.seed=1"
-  [residual_smoothing_0.2_fourteen_motions_seed2]="$RESIDUAL_02 train.seed=2"
-  [residual_smoothing_0.2_fourteen_motions_seed3]="$RESIDUAL_02 train.seed=3"
-  [residual_smoothing_0.2_fourteen_motions_seed4]="$RESIDUAL_02 train.seed=4"
 )
-# variants named *more_motions* train on the protocol's eight motions (the three and DeepMimic
-# punch, kick, run, spin, spinkick; none of them unseen) instead of its three, *fourteen_motions*
-# on its fourteen (the eight and DeepMimic backflip, cartwheel, crawl, getup_facedown,
+# VARIANT_seedN is VARIANT trained with train.seed=N. Variants named *more_motions* train on
+# the protocol's eight motions (the three and DeepMimic punch, kick, run, spin, spinkick; none
+# of them unseen) instead of its three, *fourteen_motions* on its fourteen (the eight and DeepMimic backflip, cartwheel, crawl, getup_facedown,
 # getup_faceup, roll)
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(default action_rate_sigma_0.1 smoothing_0.3 joint_acc_0.3 joint_acc_1.0
@@ -80,10 +65,18 @@ names=("$@")
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
 read -r -a UNSEEN <<< "$unseen_refs"
+# the --set values of a variant name (VARIANT or VARIANT_seedN); fails for an unknown one
+variant_sets() {
+  local base=$1 seed=""
+  if [[ $base =~ ^(.+)_seed([0-9]+)$ ]]; then
+    base=${BASH_REMATCH[1]} seed="train.seed=${BASH_REMATCH[2]}"
+  fi
+  [ -n "${VARIANTS[$base]+set}" ] && echo "${VARIANTS[$base]} $seed"
+}
 for name in "${names[@]}"; do
-  [ -n "${VARIANTS[$name]+set}" ] || { echo "unknown variant $name" >&2; exit 2; }
+  spec=$(variant_sets "$name") || { echo "unknown variant $name" >&2; exit 2; }
   sets=()
-  for kv in ${VARIANTS[$name]}; do sets+=(--set "$kv"); done
+  for kv in $spec; do sets+=(--set "$kv"); done
   motions=three
   [[ $name == *more_motions* ]] && motions=eight
   [[ $name == *fourteen_motions* ]] && motions=fourteen
