@@ -59,10 +59,9 @@ def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
     na, scale = env.action_size, float(env.config.action.scale)
     residual = env.config.action.kind == "residual"
 
-    def act(state, rng, bank=None) -> jax.Array:
+    def act(state, rng, bank) -> jax.Array:
         if residual:
             return jnp.zeros(na)
-        bank = env.bank if bank is None else bank  # rollout passes the bank it was given
         clip = state.info["clip"]
         k = jnp.minimum(state.info["frame"], bank.lengths[clip] - 1)
         return bank.qpos[clip, k, :na] / scale
