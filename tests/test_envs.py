@@ -179,7 +179,7 @@ def test_servo_target_observation_and_residual_smoothing(improved):
     s, scale = cfg.action.smoothing, cfg.action.scale
     for _ in range(3):  # the reference moves: a filtered target would trail it
         state = step(state, jnp.zeros(env.action_size))
-        q_ref = env.bank.qpos[0, int(state.info["frame"]) - 1]
+        q_ref = env.bank.qpos[env.bank.row(0, int(state.info["frame"]) - 1)]
         np.testing.assert_allclose(state.info["target"], q_ref, atol=1e-6)
     for action in (0.5, -0.5):
         state = step(state, jnp.full(env.action_size, action))
@@ -187,7 +187,7 @@ def test_servo_target_observation_and_residual_smoothing(improved):
         np.testing.assert_allclose(state.obs[-nj:], state.info["target"] - q, atol=1e-6)
     np.testing.assert_allclose(state.obs[base - env.action_size : base], -0.5)  # last action
     # smoothing 0.5: the residual is a blend of both actions' (the filter started from 0)
-    q_ref = env.bank.qpos[0, int(state.info["frame"]) - 1]
+    q_ref = env.bank.qpos[env.bank.row(0, int(state.info["frame"]) - 1)]
     residual = scale * (s * -0.5 + (1 - s) * s * 0.5)
     np.testing.assert_allclose(state.info["target"], q_ref + residual, atol=1e-5)
 
@@ -235,7 +235,7 @@ def test_study_observation_equals_hand_computed_on_a_known_state(study):
     env, _, step = study
     k = 5
     state = _start(env, 0, k, jax.random.PRNGKey(0))
-    q_ref = np.asarray(env.bank.qpos[0, k, :6])
+    q_ref = np.asarray(env.bank.qpos[env.bank.row(0, k), :6])
     # on the reference, at rest relative to it: [q_ref, 0, 0, 0] z-scored as one vector
     want = _zscore(np.concatenate([q_ref, np.zeros(15)]))
     np.testing.assert_allclose(state.obs, want, rtol=1e-5, atol=1e-5)
@@ -245,7 +245,9 @@ def test_study_observation_equals_hand_computed_on_a_known_state(study):
     d = new.pipeline_state
     q = np.asarray(d.qpos[:6])
     ee = np.asarray(d.site_xpos[env._sites[3]])
-    ref_ee = np.asarray(env.bank.site_pos[0, k, 3])  # the study scores the shown frame first
+    ref_ee = np.asarray(
+        env.bank.site_pos[env.bank.row(0, k), 3]
+    )  # the study scores the shown frame first
     parts = np.concatenate([q_ref, q_ref - q, (q_ref - q_ref) - (q - q_prev), ref_ee - ee])
     np.testing.assert_allclose(new.obs, _zscore(parts), rtol=1e-4, atol=1e-4)
     assert int(new.info["frame"]) == k + 1
@@ -337,7 +339,8 @@ def test_reference_dt_must_match_or_be_resampled(tmp_path):
         make_env(default_config("improved"), [str(path)])
     env = make_env(default_config("improved", {"reference.resample": True}), [str(path)])
     assert int(env.bank.lengths[0]) == 98  # 39 x 0.05 s / 0.02 s + 1
-    np.testing.assert_allclose(env.bank.qpos[0, ::5], smooth_reference(0.05).qpos[::2], atol=1e-5)
+    q = np.asarray(env.bank.qpos[env.bank.clip_rows(0)])
+    np.testing.assert_allclose(q[::5], smooth_reference(0.05).qpos[::2], atol=1e-5)
 
 
 def test_compat_device_put_replicated_stacks_copies_on_local_devices():
@@ -420,7 +423,8 @@ def test_offset_augmentation_keeps_speeds_and_limits_and_the_originals_first():
         [ref], SPEC, model, 0.02, augment_copies=3, augment_offset_rad=0.4, augment_seed=1
     )
     assert bank.num_clips == 4 and bank.names[1].endswith("#offset1")
-    q, q0 = np.asarray(bank.qpos), np.asarray(ref.qpos)
+    q = np.stack([np.asarray(bank.qpos[bank.clip_rows(c)]) for c in range(4)])
+    q0 = np.asarray(ref.qpos)
     np.testing.assert_allclose(q[0], q0, atol=1e-6)  # the reference itself is clip 0
     lo, hi = SPEC.joint_limits[:, 0], SPEC.joint_limits[:, 1]
     assert np.all(q >= lo - 1e-6) and np.all(q <= hi + 1e-6)
@@ -429,11 +433,26 @@ def test_offset_augmentation_keeps_speeds_and_limits_and_the_originals_first():
         inside = (q0 + shift.mean(0) > lo + 0.05) & (q0 + shift.mean(0) < hi - 0.05)
         assert np.ptp(shift[:, inside.all(0)], axis=0).max() < 1e-5  # a constant offset
         assert 0 < np.abs(shift.mean(0)).max() <= 0.4 + 1e-6
-    np.testing.assert_allclose(bank.qvel[1], bank.qvel[0])  # same speeds
+    qvel = [np.asarray(bank.qvel[bank.clip_rows(c)]) for c in (0, 1)]
+    np.testing.assert_allclose(qvel[1], qvel[0])  # same speeds
     # positions come from FK of the shifted angles
     np.testing.assert_allclose(
-        np.asarray(bank.site_pos[2]), Kinematics(SPEC).sites(q[2]), atol=1e-5
+        np.asarray(bank.site_pos[bank.clip_rows(2)]), Kinematics(SPEC).sites(q[2]), atol=1e-5
     )
+
+
+def test_bank_stores_clips_end_to_end_and_reads_past_the_end_as_the_last_frame():
+    """Clips of different lengths take their own frames only (no padding to the longest);
+    a frame past a clip's end reads its last frame, never the next clip's first."""
+    from moim.envs.reference_bank import build_bank
+
+    short, long = smooth_reference(0.02, frames=12), smooth_reference(0.02, frames=40)
+    bank = build_bank([long, short], SPEC, SPEC.load_model("mjx"), 0.02)
+    assert bank.qpos.shape[0] == 52 and bank.max_length == 40
+    assert bank.clip_rows(1) == slice(40, 52)
+    np.testing.assert_allclose(bank.qpos[bank.clip_rows(1)], short.qpos, atol=1e-6)
+    rows = np.asarray(jax.jit(bank.row)(jnp.array([1, 1, 0, 0]), jnp.array([3, 30, 39, 45])))
+    np.testing.assert_array_equal(rows, [43, 51, 39, 39])
 
 
 def test_rollout_compiles_once_per_policy(improved, monkeypatch):

@@ -222,7 +222,7 @@ def test_grasp_env_jit_reset_step_finite():
     # the object's y edge (its held width) faces the fingers at the grasp frame
     from moim.grasp.scene import grasp_yaw
 
-    yaw = grasp_yaw(np.asarray(env.bank.qpos[0, g]))
+    yaw = grasp_yaw(np.asarray(env.bank.qpos[env.bank.row(0, g)]))
     q0 = np.asarray(reset(jax.random.PRNGKey(3)).pipeline_state.qpos)
     quat = q0[env._obj_qadr + 3 : env._obj_qadr + 7]
     assert abs(2 * np.arctan2(quat[3], quat[0]) - yaw) <= 0.2 + 1e-5  # +- yaw_noise_rad

@@ -131,7 +131,8 @@ class ImitationEnv(Env):
         (+ ``reference.init_noise_q`` when ``noise``), reference joint velocities."""
         clip, start = jnp.asarray(clip, jnp.int32), jnp.asarray(start, jnp.int32)
         k_noise, k_rand = jax.random.split(rng)
-        q_ref, dq_ref = self.bank.qpos[clip, start], self.bank.qvel[clip, start]
+        row = self.bank.row(clip, start)
+        q_ref, dq_ref = self.bank.qpos[row], self.bank.qvel[row]
         amp = float(self.config.reference.init_noise_q) if noise else 0.0
         q0 = q_ref + amp * jax.random.uniform(k_noise, q_ref.shape, minval=-1.0, maxval=1.0)
         data = mjx.make_data(self._mx)
@@ -162,7 +163,8 @@ class ImitationEnv(Env):
         cfg, info = self.config, dict(state.info)
         clip, length = info["clip"], self.bank.lengths[info["clip"]]
         k = jnp.minimum(info["frame"], length - 1)  # the frame this step is scored against
-        q_ref = self.bank.qpos[clip, k]
+        row = self.bank.row(clip, k)
+        q_ref = self.bank.qpos[row]
         action = jnp.clip(action, -1.0, 1.0)
         target = self._servo_target(action, q_ref)
         s = cfg.action.smoothing
@@ -185,10 +187,10 @@ class ImitationEnv(Env):
 
         q, dq = data.qpos[self._qadr], data.qvel[self._dadr]
         sites = data.site_xpos[self._sites]
-        ref_sites = self.bank.site_pos[clip, k]
-        q_err, dq_err = q_ref - q, self.bank.qvel[clip, k] - dq
+        ref_sites = self.bank.site_pos[row]
+        q_err, dq_err = q_ref - q, self.bank.qvel[row] - dq
         # joint accelerations over the control step (the previous step's end velocities)
-        ddq_ref = (self.bank.qvel[clip, k] - self.bank.qvel[clip, jnp.maximum(k - 1, 0)]) / self.dt
+        ddq_ref = (self.bank.qvel[row] - self.bank.qvel[self.bank.row(clip, k - 1)]) / self.dt
         ddq = (dq - state.pipeline_state.qvel[self._dadr]) / self.dt
         ee_err, link_err = ref_sites[3] - sites[3], ref_sites[1:3] - sites[1:3]
         step_vel_ref, step_vel = q_ref - info["prev_q_ref"], q - info["prev_q"]
@@ -268,11 +270,12 @@ class ImitationEnv(Env):
         """Observation after frame ``k`` was shown/scored (see the obs module); the per-step
         velocities [rad per step] are the study's."""
         q, dq = data.qpos[self._qadr], data.qvel[self._dadr]
-        sites, ref_sites = data.site_xpos[self._sites], self.bank.site_pos[clip, k]
+        row = self.bank.row(clip, k)
+        sites, ref_sites = data.site_xpos[self._sites], self.bank.site_pos[row]
         na = self._na
         if self.config.obs.kind == "study":
             return study_observation(
-                self.bank.qpos[clip, k][:na],
+                self.bank.qpos[row][:na],
                 q[:na],
                 step_vel_ref[:na],
                 step_vel[:na],
@@ -280,13 +283,12 @@ class ImitationEnv(Env):
                 sites[3],
                 self.config.obs.study_normalise,
             )
-        last = self.bank.lengths[clip] - 1
-        future = jnp.minimum(k + self._future, last)
+        # frames past the clip's end read its last frame (ReferenceBank.row)
         return improved_observation(
             q,
             dq,
-            self.bank.qpos[clip, future],
-            self.bank.qvel[clip, jnp.minimum(k + 1, last)],
+            self.bank.qpos[self.bank.row(clip, k + self._future)],
+            self.bank.qvel[self.bank.row(clip, k + 1)],
             ref_sites[3] - sites[3],
             ref_sites[1] - sites[1],
             info["last_action"],

@@ -1,4 +1,4 @@
-"""Reference clips as device arrays: padded to one length, with a lengths array.
+"""Reference clips as device arrays, stored end to end, with start rows and lengths.
 
 Built once on the host from :class:`moim.motion.ReferenceMotion` objects; every array the
 env reads per step lives here. Site and link positions are recomputed with MuJoCo C forward
@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -26,27 +27,43 @@ LIMIT_TOLERANCE_RAD = 0.01  # joint positions this far past a limit are not a ro
 
 @dataclass(frozen=True)
 class ReferenceBank:
-    """C clips padded to T frames (the last frame repeated). Base frame, SI units.
+    """C clips of F frames in all, one after another (no padding). Base frame, SI units.
 
-    qpos (C, T, J) [rad]; qvel (C, T, J) [rad/s]; site_pos (C, T, 4, 3) [m] for
-    shoulder, elbow, wrist, ee; link_pos (C, T, L, 3) [m] link body origins; lengths (C,).
+    qpos (F, J) [rad]; qvel (F, J) [rad/s]; site_pos (F, 4, 3) [m] for shoulder, elbow,
+    wrist, ee; link_pos (F, L, 3) [m] link body origins; starts (C,) the row of each clip's
+    first frame; lengths (C,) its frames. Frame k of clip c is row :meth:`row` (c, k).
+
+    Clips were once padded to the longest one: with a 13k-frame clip among 300-frame ones,
+    two thirds of the fourteen-motion bank (16 augmented copies each) were padding, and
+    every program that embeds the bank carried it.
     """
 
     qpos: jnp.ndarray
     qvel: jnp.ndarray
     site_pos: jnp.ndarray
     link_pos: jnp.ndarray
+    starts: jnp.ndarray
     lengths: jnp.ndarray
     dt: float
     names: tuple[str, ...]
 
     @property
     def num_clips(self) -> int:
-        return int(self.qpos.shape[0])
+        return int(self.lengths.shape[0])
 
     @property
     def max_length(self) -> int:
-        return int(self.qpos.shape[1])
+        return int(np.max(np.asarray(self.lengths)))
+
+    def row(self, clip: jax.Array | int, k: jax.Array | int) -> jax.Array:
+        """The row of frame ``k`` (scalar or array) of clip ``clip``; a frame past the clip's
+        end reads its last frame, as a padded clip would (traceable)."""
+        return self.starts[clip] + jnp.clip(k, 0, self.lengths[clip] - 1)
+
+    def clip_rows(self, clip: int) -> slice:
+        """Host-side slice of clip ``clip``'s rows: ``np.asarray(bank.qpos[bank.clip_rows(c)])``."""
+        start = int(self.starts[clip])
+        return slice(start, start + int(self.lengths[clip]))
 
 
 def resample(ref: ReferenceMotion, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -144,7 +161,7 @@ def build_bank(
     augment_offset_rad: float = 0.0,
     augment_seed: int = 0,
 ) -> ReferenceBank:
-    """Stack checked references into one padded :class:`ReferenceBank` at period ``dt``.
+    """Checked references, one after another, as a :class:`ReferenceBank` at period ``dt``.
 
     ``augment_copies`` > 0 appends, per reference, that many copies shifted by a constant
     joint offset drawn uniformly in +-``augment_offset_rad`` per joint (clipped into the
@@ -174,25 +191,22 @@ def build_bank(
                 extra.append((np.clip(q + off, lo, hi), v))
                 extra_names.append(f"{name}#offset{c + 1}")
         clips, names = clips + extra, names + extra_names
-    t_max = max(len(q) for q, _ in clips)
-
-    def pad(a: np.ndarray) -> np.ndarray:
-        return np.concatenate([a, np.repeat(a[-1:], t_max - len(a), axis=0)], axis=0)
-
     qs, vs, ss, ls = [], [], [], []
     for q, v in clips:
         sites, links = forward_kinematics(model, spec, q)
-        qs.append(pad(q))
-        vs.append(pad(v))
-        ss.append(pad(sites))
-        ls.append(pad(links))
+        qs.append(q)
+        vs.append(v)
+        ss.append(sites)
+        ls.append(links)
+    lengths = np.array([len(q) for q in qs])
     f32 = jnp.float32
     return ReferenceBank(
-        qpos=jnp.asarray(np.stack(qs), f32),
-        qvel=jnp.asarray(np.stack(vs), f32),
-        site_pos=jnp.asarray(np.stack(ss), f32),
-        link_pos=jnp.asarray(np.stack(ls), f32),
-        lengths=jnp.asarray([len(q) for q, _ in clips], jnp.int32),
+        qpos=jnp.asarray(np.concatenate(qs), f32),
+        qvel=jnp.asarray(np.concatenate(vs), f32),
+        site_pos=jnp.asarray(np.concatenate(ss), f32),
+        link_pos=jnp.asarray(np.concatenate(ls), f32),
+        starts=jnp.asarray(np.cumsum(lengths) - lengths, jnp.int32),
+        lengths=jnp.asarray(lengths, jnp.int32),
         dt=float(dt),
         names=tuple(names),
     )

@@ -32,7 +32,7 @@ CHUNK_STEPS = 128
 
 def _bank_arrays(env: ImitationEnv) -> tuple[jax.Array, ...]:
     b = env.bank
-    return (b.qpos, b.qvel, b.site_pos, b.link_pos, b.lengths)
+    return (b.qpos, b.qvel, b.site_pos, b.link_pos, b.starts, b.lengths)
 
 
 def _with_bank(env: ImitationEnv, arrays: tuple[jax.Array, ...]) -> ImitationEnv:
@@ -43,9 +43,15 @@ def _with_bank(env: ImitationEnv, arrays: tuple[jax.Array, ...]) -> ImitationEnv
     persistent-cache entries held a copy (~0.6 GB for the fourteen-motion bank) and XLA spent
     its compile time folding through it (BENCHMARKS.md, "Evaluation")."""
     local = copy.copy(env)
-    qpos, qvel, site_pos, link_pos, lengths = arrays
+    qpos, qvel, site_pos, link_pos, starts, lengths = arrays
     local.__dict__["bank"] = dataclasses.replace(
-        env.bank, qpos=qpos, qvel=qvel, site_pos=site_pos, link_pos=link_pos, lengths=lengths
+        env.bank,
+        qpos=qpos,
+        qvel=qvel,
+        site_pos=site_pos,
+        link_pos=link_pos,
+        starts=starts,
+        lengths=lengths,
     )
     return local
 
@@ -62,9 +68,7 @@ def replay_policy(env: ImitationEnv) -> Callable[[Any, jax.Array], jax.Array]:
     def act(state, rng, bank) -> jax.Array:
         if residual:
             return jnp.zeros(na)
-        clip = state.info["clip"]
-        k = jnp.minimum(state.info["frame"], bank.lengths[clip] - 1)
-        return bank.qpos[clip, k, :na] / scale
+        return bank.qpos[bank.row(state.info["clip"], state.info["frame"]), :na] / scale
 
     act.needs_state = True  # type: ignore[attr-defined]
     return act
@@ -150,6 +154,7 @@ def rollout(
     frames = rows["frame"]
     clip = reference_index
     bank = env.bank
+    rows_of_clip = bank.clip_rows(clip)
     return Rollout(
         dt=env.dt,
         qpos=rows["qpos"],
@@ -158,10 +163,10 @@ def rollout(
         torque_limit=env.torque_limit,
         site_pos=rows["site_pos"],
         link_pos=rows["link_pos"],
-        ref_qpos=np.asarray(bank.qpos[clip])[frames],
-        ref_qvel=np.asarray(bank.qvel[clip])[frames],
-        ref_site_pos=np.asarray(bank.site_pos[clip])[frames],
-        ref_link_pos=np.asarray(bank.link_pos[clip])[frames],
+        ref_qpos=np.asarray(bank.qpos[rows_of_clip])[frames],
+        ref_qvel=np.asarray(bank.qvel[rows_of_clip])[frames],
+        ref_site_pos=np.asarray(bank.site_pos[rows_of_clip])[frames],
+        ref_link_pos=np.asarray(bank.link_pos[rows_of_clip])[frames],
         reward_terms={k: np.asarray(v) for k, v in rows["reward_terms"].items()},
         meta={
             "reference": bank.names[clip],

@@ -125,7 +125,7 @@ class GraspEnv(Env):
         g, r, gp, pp, closed, yaw = [], [], [], [], [], []
         for c, ref in enumerate(refs):
             n = int(self.bank.lengths[c])
-            q = np.asarray(self.bank.qpos[c, :n], float)
+            q = np.asarray(self.bank.qpos[self.bank.clip_rows(c)], float)
             hand = ref.hand_closed
             if hand is not None and len(hand) != n:  # resampled: nearest row in time
                 idx = np.clip(
@@ -188,14 +188,15 @@ class GraspEnv(Env):
         clip = jnp.asarray(clip, jnp.int32)
         start = self._start_frame(k_start, clip)
         obj = self._sample_object(k_obj, clip)
-        q_ref = self.bank.qpos[clip, start]
+        row = self.bank.row(clip, start)
+        q_ref = self.bank.qpos[row]
         data = mjx.make_data(self._mx)
         qpos = data.qpos.at[self._qadr].set(q_ref).at[self._fadr].set(self.assets.ctrl_open)
         qpos = qpos.at[self._obj_qadr : self._obj_qadr + 3].set(obj["obj_pos"])
         half = 0.5 * obj["obj_yaw"]
         quat = jnp.stack([jnp.cos(half), 0.0 * half, 0.0 * half, jnp.sin(half)])
         qpos = qpos.at[self._obj_qadr + 3 : self._obj_qadr + 7].set(quat)
-        qvel = data.qvel.at[self._dadr].set(self.bank.qvel[clip, start])
+        qvel = data.qvel.at[self._dadr].set(self.bank.qvel[row])
         ctrl = data.ctrl.at[self._act].set(q_ref).at[self._grip].set(self.assets.ctrl_open)
         model = self._episode_model(obj)
         data = mjx.forward(model, data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl))
@@ -226,7 +227,8 @@ class GraspEnv(Env):
         clip = info["clip"]
         length = self.bank.lengths[clip]
         k = jnp.minimum(info["frame"], length - 1)
-        q_ref = self.bank.qpos[clip, k]
+        row = self.bank.row(clip, k)
+        q_ref = self.bank.qpos[row]
         closed_ref = self.closed[clip, k]
         action = jnp.clip(action, -1.0, 1.0)
         target = q_ref + cfg.action.scale * action[:7]
@@ -242,7 +244,7 @@ class GraspEnv(Env):
         data = jax.lax.fori_loop(0, int(cfg.substeps), lambda _, d: mjx.step(model, d), data)
 
         q = data.qpos[self._qadr]
-        ee_err = self.bank.site_pos[clip, k, 3] - data.site_xpos[self._ee]
+        ee_err = self.bank.site_pos[row, 3] - data.site_xpos[self._ee]
         obj_pos = data.xpos[self._ids.obj_body]
         site = data.site_xpos[self._site]
         d_obj = jnp.linalg.norm(obj_pos - site)
@@ -378,9 +380,9 @@ class GraspEnv(Env):
                 q,
                 dq,
                 jnp.mean(data.qpos[self._fadr])[None],
-                (self.bank.qpos[clip, fut] - q).ravel(),
-                self.bank.qvel[clip, jnp.minimum(k + 1, last)],
-                self.bank.site_pos[clip, k, 3] - data.site_xpos[self._ee],
+                (self.bank.qpos[self.bank.row(clip, fut)] - q).ravel(),
+                self.bank.qvel[self.bank.row(clip, k + 1)],
+                self.bank.site_pos[self.bank.row(clip, k), 3] - data.site_xpos[self._ee],
                 obj - data.site_xpos[self._site],
                 self.place_pos[clip] - obj,
                 data.xquat[self._ids.obj_body],
