@@ -40,8 +40,8 @@ def _with_bank(env: ImitationEnv, arrays: tuple[jax.Array, ...]) -> ImitationEnv
 
     The rollout programs take the bank as an argument this way instead of closing over it:
     closed over, JAX embeds it in the program as a constant, so each program and each of its
-    persistent-cache entries held a copy (~0.6 GB for the fourteen-motion bank) and XLA spent
-    its compile time folding through it (BENCHMARKS.md, "Evaluation")."""
+    persistent-cache entries held a copy (~0.6 GB for the fourteen-motion bank, then padded)
+    and XLA spent its compile time folding through it (BENCHMARKS.md, "Evaluation")."""
     local = copy.copy(env)
     qpos, qvel, site_pos, link_pos, starts, lengths = arrays
     local.__dict__["bank"] = dataclasses.replace(
