@@ -476,12 +476,12 @@ def test_rollout_compiles_once_per_policy(improved, monkeypatch):
     state0 = env.reset_at(0, 0, jax.random.PRNGKey(0), noise=False)
     keys = jax.random.split(jax.random.PRNGKey(0), 39)
     scan = ro._scan_fn(env, policy)
-    _, whole = scan(ro._bank_arrays(env), state0, keys)
+    _, whole = scan(env.bank, state0, keys)
     np.testing.assert_array_equal(np.asarray(whole["qpos"]), c.qpos)
     np.testing.assert_array_equal(np.asarray(whole["site_pos"]), c.site_pos)
     # the reference bank is the program's argument, not a constant embedded in it
     shape = "x".join(map(str, env.bank.qpos.shape))
-    text = scan.lower(ro._bank_arrays(env), state0, keys[:16]).as_text()
+    text = scan.lower(env.bank, state0, keys[:16]).as_text()
     main = next(line for line in text.splitlines() if "func.func public @main" in line)
     assert f"%arg0: tensor<{shape}xf32>" in main, main[:300]
     assert not [line for line in text.splitlines() if "constant" in line and f"<{shape}x" in line]

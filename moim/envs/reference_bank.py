@@ -8,7 +8,7 @@ kinematics of the env's own model, so reference and robot positions come from on
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -25,6 +25,7 @@ DT_TOLERANCE = 1e-6  # relative
 LIMIT_TOLERANCE_RAD = 0.01  # joint positions this far past a limit are not a rounding matter
 
 
+@jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class ReferenceBank:
     """C clips of F frames in all, one after another (no padding). Base frame, SI units.
@@ -36,6 +37,9 @@ class ReferenceBank:
     Clips were once padded to the longest one: with a 13k-frame clip among 300-frame ones,
     two thirds of the fourteen-motion bank (16 augmented copies each) were padding, and
     every program that embeds the bank carried it.
+
+    A pytree (the arrays its leaves, ``dt`` and ``names`` static), so a jitted function can
+    take the bank as an argument instead of embedding it (:mod:`moim.envs.rollout`).
     """
 
     qpos: jnp.ndarray
@@ -44,8 +48,8 @@ class ReferenceBank:
     link_pos: jnp.ndarray
     starts: jnp.ndarray
     lengths: jnp.ndarray
-    dt: float
-    names: tuple[str, ...]
+    dt: float = field(metadata={"static": True})
+    names: tuple[str, ...] = field(metadata={"static": True})
 
     @property
     def num_clips(self) -> int:

@@ -10,7 +10,6 @@ reference itself (zero residual for residual actions, q_ref / scale for absolute
 from __future__ import annotations
 
 import copy
-import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -19,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from moim.envs.imitation import ImitationEnv
+from moim.envs.reference_bank import ReferenceBank
 from moim.motion.rollout import Rollout
 
 PolicyFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs, rng) -> action in [-1, 1]
@@ -30,29 +30,15 @@ PolicyFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs, rng) -> action i
 CHUNK_STEPS = 128
 
 
-def _bank_arrays(env: ImitationEnv) -> tuple[jax.Array, ...]:
-    b = env.bank
-    return (b.qpos, b.qvel, b.site_pos, b.link_pos, b.starts, b.lengths)
+def _with_bank(env: ImitationEnv, bank: ReferenceBank) -> ImitationEnv:
+    """A shallow copy of ``env`` that reads its reference bank from ``bank``.
 
-
-def _with_bank(env: ImitationEnv, arrays: tuple[jax.Array, ...]) -> ImitationEnv:
-    """A shallow copy of ``env`` that reads its reference bank from ``arrays``.
-
-    The rollout programs take the bank as an argument this way instead of closing over it:
-    closed over, JAX embeds it in the program as a constant, so each program and each of its
-    persistent-cache entries held a copy (~0.6 GB for the fourteen-motion bank, then padded)
-    and XLA spent its compile time folding through it (BENCHMARKS.md, "Evaluation")."""
+    The rollout programs take the bank (a pytree) as an argument this way instead of closing
+    over it: closed over, JAX embeds it in the program as a constant, so each program and each
+    of its persistent-cache entries held a copy (~0.6 GB for the fourteen-motion bank, then
+    padded) and XLA spent its compile time folding through it (BENCHMARKS.md, "Evaluation")."""
     local = copy.copy(env)
-    qpos, qvel, site_pos, link_pos, starts, lengths = arrays
-    local.__dict__["bank"] = dataclasses.replace(
-        env.bank,
-        qpos=qpos,
-        qvel=qvel,
-        site_pos=site_pos,
-        link_pos=link_pos,
-        starts=starts,
-        lengths=lengths,
-    )
+    local.__dict__["bank"] = bank
     return local
 
 
@@ -84,8 +70,8 @@ def _scan_fn(env: ImitationEnv, policy_fn) -> Callable:
         return cache[key][1]
     needs_state = getattr(policy_fn, "needs_state", False)
 
-    def run(arrays, state, keys):
-        local = _with_bank(env, arrays)
+    def run(bank, state, keys):
+        local = _with_bank(env, bank)
 
         def body(state, rng):
             if needs_state:
@@ -133,12 +119,11 @@ def rollout(
     num_steps = available if num_steps is None else min(int(num_steps), available)
     if "_reset_at_jit" not in env.__dict__:
         env.__dict__["_reset_at_jit"] = jax.jit(
-            lambda arrays, *a, noise: _with_bank(env, arrays).reset_at(*a, noise=noise),
+            lambda bank, *a, noise: _with_bank(env, bank).reset_at(*a, noise=noise),
             static_argnames=("noise",),
         )
-    arrays = _bank_arrays(env)
     state0 = env.__dict__["_reset_at_jit"](
-        arrays, reference_index, start_frame, jax.random.PRNGKey(seed), noise=False
+        env.bank, reference_index, start_frame, jax.random.PRNGKey(seed), noise=False
     )
 
     keys = jax.random.split(jax.random.PRNGKey(seed), num_steps)
@@ -148,7 +133,7 @@ def rollout(
     scan = _scan_fn(env, policy_fn)
     state, parts = state0, []
     for c in range(chunks):
-        state, part = scan(arrays, state, keys[c * CHUNK_STEPS : (c + 1) * CHUNK_STEPS])
+        state, part = scan(env.bank, state, keys[c * CHUNK_STEPS : (c + 1) * CHUNK_STEPS])
         parts.append(jax.device_get(part))
     rows = jax.tree.map(lambda *xs: np.concatenate(xs)[:num_steps], *parts)
     frames = rows["frame"]
