@@ -142,7 +142,26 @@ def test_report_on_a_lagging_robot(ref, kin):
         "success_joint_sum_rad": 0.1,
         "saturation_frac": 0.99,
         "lag_max_shift_s": 1.0,
+        "chatter_jitter_ratio": 5.0,
     }
+
+
+def test_report_warns_of_a_policy_whose_joints_chatter(ref, kin):
+    """0.2 mrad of joint shake at the control rate: invisible in the errors, loud in the jerk."""
+    q_ref = ref.qpos[:ROWS]
+    shake = 2e-4 * (-1.0) ** np.arange(ROWS)[:, None] * np.ones(q_ref.shape[1])
+    smooth = kinematic_rollout(ref, _delayed(q_ref, 2), kinematics=kin)
+    shaky = kinematic_rollout(ref, _delayed(q_ref, 2) + shake, kinematics=kin)
+    m_smooth, m_shaky = rollout_metrics(smooth), rollout_metrics(shaky)
+    assert m_shaky["delta_end_eff_m"] == pytest.approx(m_smooth["delta_end_eff_m"], abs=5e-4)
+    assert not m_smooth["chatters"] and m_shaky["chatters"]
+    quiet = build_report({"policy": {"s": smooth}, "pd_replay": {"s": shaky}}, "policy")
+    assert not any("chatter" in line for line in quiet["summary"])  # only the policy's counts
+    loud = build_report({"policy": {"s": shaky}, "pd_replay": {"s": smooth}}, "policy")
+    assert loud["controllers"]["policy"]["overall"]["chatters"]
+    assert "joints chatter" in loud["summary"][-1] and "on 1 of 1 references" in loud["summary"][-1]
+    lenient = Thresholds(chatter_jitter_ratio=1.5 * m_shaky["jitter_ratio"])
+    assert not rollout_metrics(shaky, lenient)["chatters"]
 
 
 def test_static_links_are_found_and_left_out(ref, kin):

@@ -198,6 +198,24 @@ def test_train_cli_resume_errors_name_the_run_folder(tmp_path, capsys):
     assert "drop --config" in capsys.readouterr().err
 
 
+def test_train_warns_when_the_final_evaluation_finds_chatter():
+    """final.json rows (policy jerk beside the reference's) -> the train CLI's warning line."""
+    from moim.train.cli import chatter_line
+
+    def row(name, jerk, ref_jerk=20.0):
+        return {
+            "reference": f"refs/{name}.npz",
+            "policy": {"jerk_rms_rad_s3": jerk, "ref_jerk_rms_rad_s3": ref_jerk},
+        }
+
+    assert chatter_line([row("a", 30.0), row("b", 99.0)]) is None  # under 5x the reference
+    assert chatter_line([{"reference": "old", "policy": {"ee_error_m": 0.01}}]) is None
+    assert chatter_line([row("still", 0.0, ref_jerk=0.0)]) is None  # a held pose: no ratio
+    line = chatter_line([row("a", 30.0), row("b", 150.0), row("c", 400.0), row("d", 1e-3, 0.0)])
+    assert line is not None and "chatter on 2 of 4 references" in line
+    assert "c.npz: 400 vs 20.0 rad/s^3" in line  # the worst one
+
+
 def test_segments_hold_whole_updates_per_evaluation():
     """Brax trains equal epochs between evaluations, each rounded up to whole PPO updates:
     a segment of 49 updates with 10 evaluations trained 50 (1,024,000 env steps where the

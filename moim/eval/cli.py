@@ -127,7 +127,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="threshold override, e.g. success_ee_m=0.03 (keys: "
-        "success_ee_m, success_joint_sum_rad, saturation_frac, lag_max_shift_s)",
+        "success_ee_m, success_joint_sum_rad, saturation_frac, lag_max_shift_s, "
+        "chatter_jitter_ratio)",
     )
 
 

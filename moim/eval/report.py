@@ -32,6 +32,7 @@ class Thresholds:
     success_joint_sum_rad: float = 0.1  # ... and sum_j |q_ref - q| < this [rad] (the study's)
     saturation_frac: float = 0.99  # a frame saturates when any |torque| >= this * limit
     lag_max_shift_s: float = 1.0  # lag is searched within +- this [s]
+    chatter_jitter_ratio: float = 5.0  # the joints chatter when jitter_ratio > this
 
 
 DEFINITIONS: dict[str, str] = {
@@ -56,6 +57,8 @@ DEFINITIONS: dict[str, str] = {
     "ref_jerk_rms_rad_s3": "the same for the reference's own joint angles [rad/s^3]",
     "jitter_ratio": "jerk_rms_rad_s3 / ref_jerk_rms_rad_s3 (1 = no jitter added; null if the "
     "reference has no jerk)",
+    "chatters": "jitter_ratio > chatter_jitter_ratio: the joints shake at the control rate, "
+    "which the position errors barely show",
     "success_rate": "share of frames with |x_ee_ref - x_ee| < success_ee_m and "
     "sum_j |q_ref - q| < success_joint_sum_rad",
     "torque_saturation_share": "share of frames where any |torque| >= saturation_frac * limit",
@@ -112,6 +115,7 @@ def rollout_metrics(
         "jerk_rms_rad_s3": jerk,
         "ref_jerk_rms_rad_s3": ref_jerk,
         "jitter_ratio": jerk / ref_jerk if ref_jerk > 0 else None,
+        "chatters": chatters(jerk, ref_jerk, thresholds),
         "success_rate": M.success_rate(
             ee_err, q_err, thresholds.success_ee_m, thresholds.success_joint_sum_rad
         ),
@@ -122,7 +126,17 @@ def rollout_metrics(
     }
 
 
-def overall_metrics(per_reference: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+def chatters(jerk: float, ref_jerk: float, thresholds: Thresholds = Thresholds()) -> bool:
+    """Do the joints chatter: is the jerk above ``chatter_jitter_ratio`` x the reference's?
+
+    False for a reference without jerk (a held pose), where the ratio is undefined.
+    """
+    return bool(ref_jerk > 0 and jerk > thresholds.chatter_jitter_ratio * ref_jerk)
+
+
+def overall_metrics(
+    per_reference: Mapping[str, Mapping[str, Any]], thresholds: Thresholds = Thresholds()
+) -> dict[str, Any]:
     """Combine per-reference metrics, weighting each reference by its number of frames.
 
     Time means become frame-weighted means (equal to the metric over all frames pooled);
@@ -148,6 +162,7 @@ def overall_metrics(per_reference: Mapping[str, Mapping[str, Any]]) -> dict[str,
     out["static_links"] = sorted({n for m in items for n in m["static_links"]})
     ref_jerk = out["ref_jerk_rms_rad_s3"]
     out["jitter_ratio"] = out["jerk_rms_rad_s3"] / ref_jerk if ref_jerk > 0 else None
+    out["chatters"] = chatters(out["jerk_rms_rad_s3"], ref_jerk, thresholds)
     return out
 
 
@@ -162,7 +177,7 @@ def controller_report(
         name: rollout_metrics(r, thresholds, joint_names, link_names)
         for name, r in rollouts.items()
     }
-    return {"per_reference": per, "overall": overall_metrics(per)}
+    return {"per_reference": per, "overall": overall_metrics(per, thresholds)}
 
 
 def compare(policy: Mapping[str, Any], baseline: Mapping[str, Any], name: str) -> dict[str, Any]:
@@ -185,6 +200,21 @@ def compare(policy: Mapping[str, Any], baseline: Mapping[str, Any], name: str) -
         if name == PD_REPLAY:
             verdict += " A policy that does not beat PD replay has learned nothing useful."
     return {"beats": beats, "ee_error_ratio": ratio, "verdict": verdict}
+
+
+def chatter_warning(report: Mapping[str, Any], thresholds: Thresholds = Thresholds()) -> str:
+    """The summary line for a controller whose joints chatter (its :func:`controller_report`)."""
+    o = report["overall"]
+    shaky = [n for n, m in report["per_reference"].items() if m["chatters"]]
+    return (
+        f"WARNING: the policy's joints chatter: joint jerk RMS {o['jerk_rms_rad_s3']:.0f} rad/s^3, "
+        f"{o['jerk_rms_rad_s3'] / o['ref_jerk_rms_rad_s3']:.1f}x the reference's "
+        f"{o['ref_jerk_rms_rad_s3']:.1f} (more than {thresholds.chatter_jitter_ratio:g}x; on "
+        f"{len(shaky)} of {len(report['per_reference'])} references), which a real arm should "
+        "not be sent. A stronger action low-pass (train with --set env.action.smoothing_on="
+        "residual --set env.action.smoothing=0.2) or another seed usually removes it: "
+        'BENCHMARKS.md, "Jitter of the general policy".'
+    )
 
 
 def build_report(
@@ -221,6 +251,8 @@ def build_report(
                 },
             }
     summary = [c["overall"]["verdict"] for c in comparisons.values()]
+    if policy in reports and reports[policy]["overall"]["chatters"]:
+        summary.append(chatter_warning(reports[policy], thresholds))
     return {
         "format": FORMAT,
         "version": VERSION,

@@ -223,4 +223,32 @@ def run(args: argparse.Namespace) -> int:
             f"cm, MPJPE {100 * pol['mpjpe_m']:.2f} cm (PD replay {100 * rep['ee_error_m']:.2f}"
             f" cm); study Table 5.2 best: 9.1 cm"
         )
+    warning = chatter_line(result.final.get("references", []))
+    if warning:
+        print(warning)
     return 0
+
+
+def chatter_line(rows: list[dict]) -> str | None:
+    """A warning when the policy's joints chatter on final.json's references, else None."""
+    from moim.eval.report import Thresholds, chatters
+
+    rows = [r for r in rows if "jerk_rms_rad_s3" in r.get("policy", {})]  # older final.json
+    shaky = [
+        r
+        for r in rows
+        if chatters(r["policy"]["jerk_rms_rad_s3"], r["policy"]["ref_jerk_rms_rad_s3"])
+    ]
+    if not shaky:
+        return None
+    worst = max(
+        shaky, key=lambda r: r["policy"]["jerk_rms_rad_s3"] / r["policy"]["ref_jerk_rms_rad_s3"]
+    )
+    p = worst["policy"]
+    return (
+        f"moim train: WARNING: the policy's joints chatter on {len(shaky)} of {len(rows)} "
+        f"references (joint jerk more than {Thresholds().chatter_jitter_ratio:g}x the "
+        f"reference's; {Path(worst['reference']).name}: {p['jerk_rms_rad_s3']:.0f} vs "
+        f"{p['ref_jerk_rms_rad_s3']:.1f} rad/s^3). `python -m moim.eval` reports it per motion; "
+        'BENCHMARKS.md, "Jitter of the general policy", lists settings that remove it.'
+    )

@@ -663,8 +663,10 @@ def _train(
 
 def final_evaluation(env, run_dir: Path, num_references: int | None = None) -> dict[str, Any]:
     """Deterministic full-clip rollouts of the saved policy and of the PD replay baseline:
-    mean end-effector error [m], MPJPE over links [m] and mean |joint error| [rad]."""
+    mean end-effector error [m], MPJPE over links [m], mean |joint error| [rad] and joint jerk
+    RMS [rad/s^3] beside the reference's own (chatter)."""
     from moim.envs.rollout import replay_policy, rollout
+    from moim.eval.metrics import jerk_rms
     from moim.train.policy_io import load_policy
 
     policy_fn, _ = load_policy(run_dir)
@@ -680,6 +682,8 @@ def final_evaluation(env, run_dir: Path, num_references: int | None = None) -> d
                 ),
                 "mpjpe_m": float(np.linalg.norm(ro.link_pos - ro.ref_link_pos, axis=-1).mean()),
                 "joint_error_rad": float(np.abs(ro.qpos - ro.ref_qpos).mean()),
+                "jerk_rms_rad_s3": jerk_rms(ro.qpos, ro.dt),
+                "ref_jerk_rms_rad_s3": jerk_rms(ro.ref_qpos, ro.dt),
                 "steps": ro.num_steps,
             }
         out["references"].append(row)
