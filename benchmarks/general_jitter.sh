@@ -41,6 +41,8 @@ declare -A VARIANTS=(
   [residual_smoothing_0.2_more_motions_4M]="$RESIDUAL_02 ppo.num_timesteps=4000000"
   [fourteen_motions]=""
   [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
+  # and the joint-acceleration term: does it keep the chatter away at every seed?
+  [residual_smoothing_0.2_joint_acc_0.3_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.3"
 )
 # VARIANT_seedN is VARIANT trained with train.seed=N. Variants named *more_motions* train on
 # the protocol's eight motions (the three and DeepMimic punch, kick, run, spin, spinkick; none
@@ -60,7 +62,9 @@ names=("$@")
   residual_smoothing_0.2_more_motions_seed4 fourteen_motions
   residual_smoothing_0.2_fourteen_motions residual_smoothing_0.2_fourteen_motions_seed1
   residual_smoothing_0.2_fourteen_motions_seed2 residual_smoothing_0.2_fourteen_motions_seed3
-  residual_smoothing_0.2_fourteen_motions_seed4 fourteen_motions_seed1 fourteen_motions_seed2)
+  residual_smoothing_0.2_fourteen_motions_seed4 fourteen_motions_seed1 fourteen_motions_seed2
+  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions_seed4
+  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
