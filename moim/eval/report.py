@@ -211,9 +211,10 @@ def chatter_warning(report: Mapping[str, Any], thresholds: Thresholds = Threshol
         f"{o['jerk_rms_rad_s3'] / o['ref_jerk_rms_rad_s3']:.1f}x the reference's "
         f"{o['ref_jerk_rms_rad_s3']:.1f} (more than {thresholds.chatter_jitter_ratio:g}x; on "
         f"{len(shaky)} of {len(report['per_reference'])} references), which a real arm should "
-        "not be sent. A stronger action low-pass (train with --set env.action.smoothing_on="
-        "residual --set env.action.smoothing=0.2) or another seed usually removes it: "
-        'BENCHMARKS.md, "Jitter of the general policy".'
+        "not be sent. Train with a stronger action low-pass (--set env.action.smoothing_on="
+        "residual --set env.action.smoothing=0.2) or another seed; with that low-pass, "
+        "--set env.reward.scales.joint_acc=0.3 removed it at both seeds tried, at 1.3-1.6x the "
+        'error: BENCHMARKS.md, "Fourteen training motions".'
     )
 
 
