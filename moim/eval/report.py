@@ -208,7 +208,7 @@ def chatter_warning(report: Mapping[str, Any], thresholds: Thresholds = Threshol
     shaky = [n for n, m in report["per_reference"].items() if m["chatters"]]
     return (
         f"WARNING: the policy's joints chatter: joint jerk RMS {o['jerk_rms_rad_s3']:.0f} rad/s^3, "
-        f"{o['jerk_rms_rad_s3'] / o['ref_jerk_rms_rad_s3']:.1f}x the reference's "
+        f"{o['jitter_ratio']:.1f}x the reference's "
         f"{o['ref_jerk_rms_rad_s3']:.1f} (more than {thresholds.chatter_jitter_ratio:g}x; on "
         f"{len(shaky)} of {len(report['per_reference'])} references), which a real arm should "
         "not be sent. Train with a stronger action low-pass (--set env.action.smoothing_on="
