@@ -43,6 +43,9 @@ declare -A VARIANTS=(
   [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
   # and the joint-acceleration term: does it keep the chatter away at every seed?
   [residual_smoothing_0.2_joint_acc_0.3_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.3"
+  # a third of that weight: is there one that removes the chatter at less cost in accuracy?
+  [residual_smoothing_0.2_joint_acc_0.1_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.1"
+  [residual_smoothing_0.2_joint_acc_0.2_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.2"
 )
 # VARIANT_seedN is VARIANT trained with train.seed=N. Variants named *more_motions* train on
 # the protocol's eight motions (the three and DeepMimic punch, kick, run, spin, spinkick; none
@@ -64,7 +67,11 @@ names=("$@")
   residual_smoothing_0.2_fourteen_motions_seed2 residual_smoothing_0.2_fourteen_motions_seed3
   residual_smoothing_0.2_fourteen_motions_seed4 fourteen_motions_seed1 fourteen_motions_seed2
   residual_smoothing_0.2_joint_acc_0.3_fourteen_motions_seed4
-  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions)
+  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions
+  residual_smoothing_0.2_joint_acc_0.1_fourteen_motions_seed4
+  residual_smoothing_0.2_joint_acc_0.1_fourteen_motions
+  residual_smoothing_0.2_joint_acc_0.2_fourteen_motions_seed4
+  residual_smoothing_0.2_joint_acc_0.2_fourteen_motions)
 # the protocol's reference files of a set of motions (made when missing)
 refs() { "$BIN/python" benchmarks/generalisation.py references "$1" | tail -n 1; }
 unseen_refs=$(refs unseen)  # (an assignment, so that set -e stops on a failed prepare)
