@@ -43,7 +43,7 @@ declare -A VARIANTS=(
   [residual_smoothing_0.2_fourteen_motions]="$RESIDUAL_02"
   # and the joint-acceleration term: does it keep the chatter away at every seed?
   [residual_smoothing_0.2_joint_acc_0.3_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.3"
-  # a third of that weight: is there one that removes the chatter at less cost in accuracy?
+  # smaller weights (0.1, 0.2): does one remove the chatter at less cost in accuracy?
   [residual_smoothing_0.2_joint_acc_0.1_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.1"
   [residual_smoothing_0.2_joint_acc_0.2_fourteen_motions]="$RESIDUAL_02 env.reward.scales.joint_acc=0.2"
 )
