@@ -68,6 +68,9 @@ names=("$@")
   residual_smoothing_0.2_fourteen_motions_seed4 fourteen_motions_seed1 fourteen_motions_seed2
   residual_smoothing_0.2_joint_acc_0.3_fourteen_motions_seed4
   residual_smoothing_0.2_joint_acc_0.3_fourteen_motions
+  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions_seed1
+  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions_seed2
+  residual_smoothing_0.2_joint_acc_0.3_fourteen_motions_seed3
   residual_smoothing_0.2_joint_acc_0.1_fourteen_motions_seed4
   residual_smoothing_0.2_joint_acc_0.1_fourteen_motions
   residual_smoothing_0.2_joint_acc_0.2_fourteen_motions_seed4

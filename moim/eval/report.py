@@ -213,8 +213,8 @@ def chatter_warning(report: Mapping[str, Any], thresholds: Thresholds = Threshol
         f"{len(shaky)} of {len(report['per_reference'])} references), which a real arm should "
         "not be sent. Train with a stronger action low-pass (--set env.action.smoothing_on="
         "residual --set env.action.smoothing=0.2) or another seed; with that low-pass, "
-        "--set env.reward.scales.joint_acc=0.3 removed it at both seeds tried, at 1.3-1.6x the "
-        'error: BENCHMARKS.md, "Fourteen training motions".'
+        "--set env.reward.scales.joint_acc=0.3 removed it at all five seeds tried, at 1.2x the "
+        'error on average: BENCHMARKS.md, "Fourteen training motions".'
     )
 
 
