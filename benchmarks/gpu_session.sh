@@ -28,7 +28,8 @@
 #            such a run, SAVE_CACHE=1 brings the compilation cache back (carry it as
 #            .jax_cache with MOIM_JAX_CACHE=$PWD/.jax_cache);
 #   study:   the same motions with the study preset (equal budget), then the study preset on
-#            the study's own reference with the study's 2e6-step budget.
+#            the study's own reference with the study's 2e6-step budget (only this one
+#            without gpu_refs/).
 set -uo pipefail
 part=${1:?usage: gpu_session.sh speed|accuracy|compile|ppo|general|grasp|study}
 shift  # the rest: extra arguments for the accuracy/grasp run (e.g. --set ppo.num_envs=...)
@@ -157,10 +158,14 @@ grasp)
   save_cache
   ;;
 study)
-  train general_study --config study --reference gpu_refs/sample.npz \
-    gpu_refs/deepmimic_dance_a.npz gpu_refs/deepmimic_dance_b.npz \
-    --set env.reference.resample=true --set ppo.num_timesteps=${STEPS:-20000000} \
-    --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=5
+  if [ -d gpu_refs ]; then  # without gpu_refs/ only the study's own sample runs
+    train general_study --config study --reference gpu_refs/sample.npz \
+      gpu_refs/deepmimic_dance_a.npz gpu_refs/deepmimic_dance_b.npz \
+      --set env.reference.resample=true --set ppo.num_timesteps=${STEPS:-20000000} \
+      --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=5
+  else
+    echo "no gpu_refs/: general_study skipped" | tee -a "$log"
+  fi
   train study_sample --config study --reference data/samples/seed/sample_video_reference_qpos6.npz \
     --set ppo.num_timesteps=2000000 --set ppo.num_envs=2048 --set ppo.batch_size=256 \
     --set ppo.num_minibatches=8 --set train.checkpoint_every=2000000 --set train.evals_per_segment=5
