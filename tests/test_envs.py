@@ -92,27 +92,13 @@ def test_sizes_are_derived(improved, study):
 
 
 def test_determinism_for_a_fixed_key(improved):
-    from mujoco import mjx
-
     env, reset, step = improved
     a, b = reset(jax.random.PRNGKey(7)), reset(jax.random.PRNGKey(7))
-    # the reset computes kinematics only: from the fully computed (mjx.forward) state the
-    # episode must be bitwise the same
-    full = jax.jit(lambda d: mjx.forward(env._mx, d))(b.pipeline_state)
-    np.testing.assert_array_equal(full.site_xpos, b.pipeline_state.site_xpos)
-    c = b.replace(pipeline_state=full)
     action = jnp.full(env.action_size, 0.2)
-    for _ in range(2):
-        a, b, c = step(a, action), step(b, action), step(c, action)
+    a, b = step(a, action), step(b, action)
     np.testing.assert_array_equal(a.obs, b.obs)
     np.testing.assert_array_equal(a.info["rng"], b.info["rng"])
     assert int(a.info["frame"]) == int(b.info["frame"])
-    for x, y in (
-        (c.obs, a.obs),
-        (c.reward, a.reward),
-        (c.pipeline_state.qvel, a.pipeline_state.qvel),
-    ):
-        np.testing.assert_array_equal(x, y)
 
 
 def test_random_start_frames_cover_the_clips(improved):

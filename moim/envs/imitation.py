@@ -139,11 +139,7 @@ class ImitationEnv(Env):
         qpos = data.qpos.at[self._qadr].set(q0)
         qvel = data.qvel.at[self._dadr].set(dq_ref)
         ctrl = data.ctrl.at[self._act].set(q_ref)
-        # kinematics, not forward: the observation needs only positions, and mjx.step
-        # computes the rest from qpos/qvel/ctrl again, so the episodes are bitwise the same.
-        # Every training and evaluation step holds a reset (ResampleOnDone): forward's
-        # dynamics there cost compile time and run time for nothing
-        data = mjx.kinematics(self._mx, data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl))
+        data = mjx.forward(self._mx, data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl))
         info: dict[str, Any] = {
             "rng": rng if rng_out is None else rng_out,
             "clip": clip,
