@@ -14,9 +14,13 @@
 #            steps/s vs batch and substeps (study: 20 x 1/240 s; improved: 5 x 4 ms);
 #   accuracy: `make train`'s default (improved, bundled sample) with the GPU defaults: compile,
 #            steady steps/s and wall time to a mean evaluation ee error below 1 cm;
-#   compile: make train's GPU default: cold compile (XLA defaults / GPU autotuning off), warm-cache
-#            compile, then PPO steps/s of the study preset (20 substeps; its training budget
-#            STUDY_TRAIN_S, default COLD_TRAIN_S);
+#   compile: make train's GPU default: cold compile of each of COLD_VARIANTS (default: XLA's
+#            defaults; noautotune: GPU autotuning off; llvm0: JAX_DISABLE_MOST_OPTIMIZATIONS
+#            (LLVM at -O0, its expensive passes off); ptxas0: ptxas without optimisation; o0:
+#            JAX_OPTIMIZATION_LEVEL=O0; effort: JAX_EXEC_TIME_OPTIMIZATION_EFFORT=-1; brax_eval:
+#            train.overlap_eval_compile=false, Brax runs its evaluations itself), warm-cache
+#            compile of the first, then PPO steps/s of the study preset (20 substeps; its
+#            training budget STUDY_TRAIN_S, default COLD_TRAIN_S);
 #   ppo:     PPO steps/s vs batch: the study preset (20 x 1/240 s substeps) at PPO_ENVS env
 #            counts (4096 8192 16384), PPO_STEPS env steps (10M) each, minibatch scaled;
 #   general: the generalisation protocol's training run (sample + dance_a + dance_b), improved
@@ -92,23 +96,34 @@ compile)
   # program's XLA compile time, cache hits) say how far it got
   compile_log() { grep -v -E "warp|Compiling |Finished tracing|Finished jaxpr|Not writing"; }
   stamp() { echo "== $(date -u +%T) $*" | tee -a "$log"; }
+  variant() {  # variant NAME: its XLA_FLAGS ($flags), JAX settings ($jaxenv) and moim --set ($extra)
+    flags=""; jaxenv=""; extra=""
+    case $1 in
+    brax_eval) extra="--set train.overlap_eval_compile=false" ;;
+    noautotune) flags="--xla_gpu_autotune_level=0" ;;
+    ptxas0) flags="--xla_gpu_disable_gpuasm_optimizations=true" ;;
+    llvm0) jaxenv="JAX_DISABLE_MOST_OPTIMIZATIONS=1" ;;
+    o0) jaxenv="JAX_OPTIMIZATION_LEVEL=O0" ;;
+    effort) jaxenv="JAX_EXEC_TIME_OPTIMIZATION_EFFORT=-1" ;;
+    esac
+  }
   for v in ${COLD_VARIANTS:-default noautotune}; do
     rm -rf "/tmp/cc_$v"
-    flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
-    stamp "cold $v (limit ${COLD_LIMIT_S:-150} s)"
-    JAX_LOG_COMPILES=1 XLA_FLAGS="$flags" timeout "${COLD_LIMIT_S:-150}" python3 benchmarks/bench_train_gpu.py --skip-env \
+    variant "$v"
+    stamp "cold $v (limit ${COLD_LIMIT_S:-150} s; XLA_FLAGS='$flags' $jaxenv $extra)"
+    env $jaxenv JAX_LOG_COMPILES=1 XLA_FLAGS="$flags" timeout "${COLD_LIMIT_S:-150}" python3 benchmarks/bench_train_gpu.py --skip-env \
       --target-ee 0.01 --evals 20 --compile-cache "/tmp/cc_$v" --out "$OUT/$part/cold_$v" \
-      --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false 2>&1 \
+      --set train.time_limit_s="${COLD_TRAIN_S:-100}" --set train.final_rollout=false $extra 2>&1 \
       | compile_log | tee -a "$log"
   done
   if [ "${WARM_LIMIT_S:-90}" -gt 0 ]; then  # WARM_LIMIT_S=0 skips it
     # warm: the first cold variant again, on the cache it filled (its XLA flags too)
     v=${COLD_VARIANTS:-default}; v=${v%% *}
-    flags=""; [ "$v" = noautotune ] && flags="--xla_gpu_autotune_level=0"
+    variant "$v"
     stamp "warm $v (limit ${WARM_LIMIT_S:-90} s)"
-    JAX_LOG_COMPILES=1 XLA_FLAGS="$flags" timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
+    env $jaxenv JAX_LOG_COMPILES=1 XLA_FLAGS="$flags" timeout "${WARM_LIMIT_S:-90}" python3 benchmarks/bench_train_gpu.py --skip-env --target-ee 0.01 \
       --evals 20 --compile-cache "/tmp/cc_$v" --out "$OUT/$part/warm_$v" \
-      --set train.time_limit_s=1 --set train.final_rollout=false 2>&1 | compile_log | tee -a "$log"
+      --set train.time_limit_s=1 --set train.final_rollout=false $extra 2>&1 | compile_log | tee -a "$log"
   fi
   if [ "${STUDY_LIMIT_S:-160}" -gt 0 ]; then  # STUDY_LIMIT_S=0 skips it
     stamp "study preset (limit ${STUDY_LIMIT_S:-160} s)"

@@ -10,11 +10,16 @@ program's outputs carry the pmap mesh axis of the parameters, and the initial pa
 weakly typed float (the normaliser's ``std_eps``) that trained ones do not, so the second
 evaluation missed the cache and the whole evaluation program compiled twice (~50 s of a tiny
 grasp run's 220 s on the CPU). The state part applies on one device only.
+
+While :func:`evaluator_hook` holds a function, the patched ``Evaluator`` hands its own
+construction to it (``moim.train.evaluation`` builds it on a second thread, so the evaluation
+program compiles beside Brax's training step).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 # The axis name of Brax PPO's pmap (``_PMAP_AXIS_NAME`` in brax/training/agents/ppo/train.py).
@@ -57,6 +62,23 @@ def strong_types(x: Any) -> Any:
     )
 
 
+# hook(evaluator, build): takes over an Evaluator's construction (build() runs Brax's
+# __init__ and the type fix below); set by evaluator_hook
+_evaluator_hook: Callable[[Any, Callable[[], None]], None] | None = None
+
+
+@contextmanager
+def evaluator_hook(hook: Callable[[Any, Callable[[], None]], None]) -> Iterator[None]:
+    """Within the block, each Brax ``Evaluator()`` calls ``hook(evaluator, build)`` instead of
+    building itself; ``build()`` does what the constructor would have done."""
+    global _evaluator_hook
+    before, _evaluator_hook = _evaluator_hook, hook
+    try:
+        yield
+    finally:
+        _evaluator_hook = before
+
+
 def _patch_evaluator() -> bool:
     from brax.training import acting
 
@@ -68,12 +90,18 @@ def _patch_evaluator() -> bool:
     def patched_init(self, *args, **kwargs):
         import jax
 
-        init(self, *args, **kwargs)
-        # Brax 0.14's donated evaluation state; on several devices slice 0 of a replicated
-        # state spans devices inconsistently (empty leaves stay on one), so there the
-        # evaluation may still compile twice
-        if hasattr(self, "_eval_state_to_donate") and jax.local_device_count() == 1:
-            self._eval_state_to_donate = like_pmap_output(self._eval_state_to_donate)
+        def build() -> None:
+            init(self, *args, **kwargs)
+            # Brax 0.14's donated evaluation state; on several devices slice 0 of a replicated
+            # state spans devices inconsistently (empty leaves stay on one), so there the
+            # evaluation may still compile twice
+            if hasattr(self, "_eval_state_to_donate") and jax.local_device_count() == 1:
+                self._eval_state_to_donate = like_pmap_output(self._eval_state_to_donate)
+
+        if _evaluator_hook is not None:
+            _evaluator_hook(self, build)
+        else:
+            build()
 
     def patched_run(self, policy_params, *args, **kwargs):
         # the initial normaliser's std_eps is a weak float, the trained one's is not

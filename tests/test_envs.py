@@ -358,13 +358,10 @@ def test_compat_device_put_replicated_stacks_copies_on_local_devices():
     assert set(added) <= {"jax.device_put_replicated", "brax.training.acting.Evaluator"}
 
 
-def test_brax_evaluator_compiles_its_program_once():
-    """Brax's evaluator donates its last state to the next evaluation; with the first state
-    from jit(reset) and later ones typed by the pmapped parameters, the evaluation program
-    compiled twice (~50 s of a tiny grasp run on CPU). A toy env shows the program count."""
+def _toy_brax_env():
+    """A batched toy Brax env (2 observations, 1 action, 5-step episodes) for evaluators."""
     from brax.envs.base import Env, State
     from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
-    from brax.training import acting
 
     class Toy(Env):
         observation_size, action_size, backend = 2, 1, "toy"
@@ -379,26 +376,88 @@ def test_brax_evaluator_compiles_its_program_once():
             metrics = {**state.metrics, "x": x[0]}  # keep the wrappers' keys
             return state.replace(pipeline_state=x, obs=x, reward=-jnp.sum(x**2), metrics=metrics)
 
-    compat.install()
-    env = EpisodeWrapper(VmapWrapper(Toy()), episode_length=5, action_repeat=1)
-    ev = acting.Evaluator(
-        env,
+    return EpisodeWrapper(VmapWrapper(Toy()), episode_length=5, action_repeat=1)
+
+
+def _toy_evaluator():
+    from brax.training import acting
+
+    return acting.Evaluator(
+        _toy_brax_env(),
         lambda p: lambda obs, key: (obs[..., :1] * p["w"], {}),
         num_eval_envs=4,
         episode_length=5,
         action_repeat=1,
         key=jax.random.PRNGKey(0),
     )
-    # parameters as Brax's PPO hands them over: slice 0 of a pmap output (axis name "i")
-    w = jax.pmap(lambda t: t, axis_name=compat.BRAX_PMAP_AXIS)(
-        jnp.full((jax.local_device_count(), 1), 0.5)
-    )
-    # the first evaluation gets a weakly typed float, later ones a strong one (Brax's std_eps)
-    eps = jax.pmap(lambda t: t, axis_name=compat.BRAX_PMAP_AXIS)(jnp.stack([jnp.asarray(0.0)]))
-    ev.run_evaluation({"w": w[0], "eps": eps[0]}, training_metrics={})
+
+
+def _brax_ppo_params(w: float, weak_eps: bool) -> dict:
+    """Parameters as Brax's PPO hands them to its evaluator: slice 0 of a pmap output (axis
+    name "i"); the first evaluation's normaliser holds a weakly typed float (std_eps)."""
+    rep = jax.pmap(lambda t: t, axis_name=compat.BRAX_PMAP_AXIS)
+    wv = rep(jnp.full((jax.local_device_count(), 1), w))[0]
+    eps = rep(jnp.stack([jnp.asarray(0.0)] * jax.local_device_count()))[0]
+    return {"w": wv, "eps": eps if weak_eps else eps.astype(jnp.float32)}
+
+
+def test_brax_evaluator_compiles_its_program_once():
+    """Brax's evaluator donates its last state to the next evaluation; with the first state
+    from jit(reset) and later ones typed by the pmapped parameters, the evaluation program
+    compiled twice (~50 s of a tiny grasp run on CPU). A toy env shows the program count."""
+    compat.install()
+    ev = _toy_evaluator()
+    ev.run_evaluation(_brax_ppo_params(0.5, weak_eps=True), training_metrics={})
     for _ in range(2):
-        ev.run_evaluation({"w": w[0], "eps": eps[0].astype(jnp.float32)}, training_metrics={})
+        ev.run_evaluation(_brax_ppo_params(0.5, weak_eps=False), training_metrics={})
     assert ev._generate_eval_unroll._cache_size() == 1
+
+
+def test_overlapped_evaluation_gives_brax_metrics_and_compiles_on_its_own_thread():
+    """train.overlap_eval_compile: Brax's evaluator is built, and its program compiled, on a
+    second thread; the evaluations then give the metrics of an evaluator built in place (same
+    key sequence, starting parameters first), and the main thread compiles no evaluation."""
+    import threading
+
+    from jax import monitoring
+
+    from moim.train.evaluation import OverlappedEvaluation
+
+    compat.install()
+    params = [
+        _brax_ppo_params(0.5, weak_eps=True),
+        _brax_ppo_params(-0.25, weak_eps=False),
+        _brax_ppo_params(0.1, weak_eps=False),
+    ]
+    ref = _toy_evaluator()
+    timing = ("eval/walltime", "eval/epoch_eval_time", "eval/sps")
+    expected = [ref.run_evaluation(p, {"training/x": 1.0}) for p in params]
+
+    overlapped = OverlappedEvaluation(initial=True)
+    with overlapped.hook():
+        ev = _toy_evaluator()  # returns at once: Brax's __init__ runs on the thread
+    assert not hasattr(ev, "_generate_eval_unroll") or overlapped._thread.is_alive()
+    compiled_on = []
+
+    def listener(event, _secs, fun_name="", **_kw):
+        if event.endswith("backend_compile_duration") and "eval_unroll" in str(fun_name):
+            compiled_on.append(threading.current_thread().name)
+
+    monitoring.register_event_duration_secs_listener(listener)
+    try:
+        overlapped.starting_params(params[0])
+        overlapped._thread.join()
+        got = [overlapped.evaluate(overlapped.take_initial(), {"training/x": 1.0})]
+        assert overlapped.take_initial() is None  # the starting parameters are evaluated once
+        got += [overlapped.evaluate(p, {"training/x": 1.0}) for p in params[1:]]
+    finally:
+        monitoring.unregister_event_duration_listener(listener)
+    for g, e in zip(got, expected, strict=True):
+        assert g.keys() == e.keys() and "training/x" in g
+        assert {k: v for k, v in g.items() if k not in timing} == {
+            k: v for k, v in e.items() if k not in timing
+        }
+    assert compiled_on == ["moim-evaluation-compile"]  # once, on the second thread
 
 
 def test_replicated_state_has_the_type_of_brax_pmap_outputs():

@@ -266,7 +266,10 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path, caplog):
     short = default_config("improved", "cpu", [*two_evals, "ppo.num_timesteps=1024"])
     assert train(short, refs, tmp_path / "part", progress=False, resume=True).env_steps == 1024
     assert (tmp_path / "part" / "policy.msgpack").exists()
-    resumed = train(cfg, refs, tmp_path / "part", progress=False, resume=True)
+    # its second segment evaluated by Brax itself (train.overlap_eval_compile=false), the
+    # first by moim beside the training step's compile: the metrics must not tell them apart
+    brax_evals = default_config("improved", "cpu", [*two_evals, "train.overlap_eval_compile=false"])
+    resumed = train(brax_evals, refs, tmp_path / "part", progress=False, resume=True)
     assert resumed.env_steps == 2048
     a = (tmp_path / "full" / "policy.msgpack").read_bytes()
     b = (tmp_path / "part" / "policy.msgpack").read_bytes()
@@ -279,6 +282,8 @@ def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path, caplog):
     assert [x["steps"] for x in lines] == [0, 512, 1024, 1536, 2048]
     part_lines = (tmp_path / "part" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(x)["steps"] for x in part_lines] == [0, 512, 1024, 1536, 2048]
+    for a_row, b_row in zip(lines, map(json.loads, part_lines), strict=True):
+        assert (a_row["ee_error_m"], a_row["reward"]) == (b_row["ee_error_m"], b_row["reward"])
     # training wall time to each checkpoint, summed over the calls (here two)
     walls = json.loads((tmp_path / "part" / "wall_times.json").read_text())
     assert set(walls) == {"1024", "2048"} and 0 < walls["1024"] < walls["2048"]

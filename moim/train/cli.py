@@ -61,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue the run in --out from its last checkpoint, with its own config (--set "
         "may change only ppo.num_timesteps, train.time_limit_s, train.final_rollout, "
-        "train.log_every)",
+        "train.log_every, train.overlap_eval_compile)",
     )
     p.add_argument(
         "--backend",

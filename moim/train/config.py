@@ -132,6 +132,10 @@ def default_config(
                 # wall-clock budget [s] of the training (0 = none): past it the run stops at
                 # the next evaluation and keeps that evaluation's parameters as its policy
                 "time_limit_s": 0.0,
+                # run Brax's evaluations from moim's progress callback and compile their
+                # program on a second thread while the training step compiles (the same
+                # metrics; moim/train/evaluation.py); false: Brax runs them itself
+                "overlap_eval_compile": True,
             },
         }
     )

@@ -27,13 +27,19 @@ segment, so ``--resume`` (which continues from segment ends) does not start from
 
 A resume may lengthen the run with another ``ppo.num_timesteps`` (never shorten it below its
 last checkpoint: that would replace its policy) and set another
-``train.time_limit_s`` (a budget of that call), ``train.final_rollout`` or
-``train.log_every`` (:data:`RESUME_KEYS`); any other change is an error. The resumed run
+``train.time_limit_s`` (a budget of that call), ``train.final_rollout``, ``train.log_every``
+or ``train.overlap_eval_compile`` (:data:`RESUME_KEYS`); any other change is an error. The resumed run
 continues from its last checkpoint at a segment end of the new plan and so ends exactly as an
 uninterrupted run of the new length. A run whose last segment was shorter (its length was not
 a multiple of the segment length, e.g. any run shorter than ``train.checkpoint_every``) has no
 checkpoint at a segment end of a longer plan there: its last segment is trained again, from the
 segment end before it (step 0 for a run of one segment), and the trainer says so.
+
+With ``train.overlap_eval_compile`` (the default) the evaluations of each ``ppo.train`` call
+run from the progress callback (:mod:`moim.train.evaluation`): Brax's evaluator is built and
+its program compiled on a second thread while the training step compiles; the evaluation of
+the starting parameters then runs after the first epoch, before that epoch's, with the
+metrics Brax's own evaluations give.
 
 Nothing is written before the config, the references and the env they make are checked: a bad
 start leaves no run folder behind.
@@ -62,6 +68,7 @@ from moim.errors import ConfigError, InputError, UnknownNameError
 from moim.io import write_json
 from moim.motion.reference import ReferenceMotion
 from moim.train.config import segment_learning_rate, steps_per_update, validate
+from moim.train.evaluation import OverlappedEvaluation
 from moim.train.policy_io import network_factory, save_policy
 from moim.train.run_log import RunLogger
 from moim.train.runtime import machine
@@ -152,6 +159,7 @@ RESUME_KEYS = (
     "train.time_limit_s",
     "train.final_rollout",
     "train.log_every",
+    "train.overlap_eval_compile",
 )
 
 
@@ -539,10 +547,28 @@ def _train(
     time_limit = float(cfg.train.get("time_limit_s", 0.0))
     latest: dict[str, Any] = {}  # the parameters of the last evaluation point of the segment
 
+    overlap = bool(cfg.train.get("overlap_eval_compile", True))
+    evaluation: OverlappedEvaluation | None = None  # this segment's (overlap_eval_compile)
+
     def keep_params(seg_step, _make_policy, params):
         latest.update(step=int(seg_step), params=params)
+        if evaluation is not None:
+            if int(seg_step) == 0:
+                evaluation.starting_params(params)
+            else:
+                latest["evaluate"] = True  # Brax's next progress_fn call ends the epoch
 
     def report(seg_step, metrics):
+        if latest.pop("evaluate", False) and latest["step"] == int(seg_step):
+            # an epoch's end (Brax's run_evals=False): the evaluations Brax would have run,
+            # the one of the starting parameters first
+            initial = evaluation.take_initial()
+            if initial is not None:
+                record(0, evaluation.evaluate(initial, {}))
+            metrics = evaluation.evaluate(latest["params"], metrics)
+        record(seg_step, metrics)
+
+    def record(seg_step, metrics):
         # evaluation metrics come right after keep_params saw that step's parameters
         at_eval = any(str(key).startswith("eval/") for key in metrics)
         if at_eval and int(seg_step) == 0 and step > 0:
@@ -574,41 +600,50 @@ def _train(
                     f"moim train: learning rate {lr:g} from {step:,} env steps "
                     f"(ppo.late_learning_rate from {int(p.late_learning_rate_from):,})"
                 )
-            _, params, _ = ppo.train(
-                environment=env,
-                num_timesteps=plan[seg],
-                num_evals=segment_evals(plan[seg] // per, int(cfg.train.evals_per_segment)),
-                episode_length=int(cfg.env.episode_length),
-                wrap_env_fn=wrap_for_training,
-                num_envs=p.num_envs,
-                unroll_length=p.unroll_length,
-                batch_size=p.batch_size,
-                num_minibatches=p.num_minibatches,
-                num_updates_per_batch=p.num_updates_per_batch,
-                learning_rate=lr,
-                entropy_cost=p.entropy_cost,
-                discounting=p.discounting,
-                gae_lambda=p.gae_lambda,
-                clipping_epsilon=p.clipping_epsilon,
-                reward_scaling=p.reward_scaling,
-                normalize_observations=p.normalize_observations,
-                max_grad_norm=p.max_grad_norm,
-                num_eval_envs=p.num_eval_envs,
-                deterministic_eval=p.deterministic_eval,
-                network_factory=factory,
-                seed=int(cfg.train.seed) + seg,
-                # segment 0: Brax initialises from the seed (the same parameters every time)
-                restore_params=restore_params,
-                # a host callback in the training step (train.log_every; 0: none, and the
-                # step is then kept by the persistent compilation cache)
-                log_training_metrics=int(cfg.train.log_every) > 0,
-                training_metrics_steps=int(cfg.train.log_every) or None,
-                progress_fn=report,
-                policy_params_fn=keep_params,
-                # pmap, not jit(vmap): the reset states then have the types of the training
-                # step's outputs, so the step compiles once, not twice
-                use_pmap_on_reset=True,
-            )
+            num_evals = segment_evals(plan[seg] // per, int(cfg.train.evals_per_segment))
+            evaluation = OverlappedEvaluation(initial=num_evals > 1) if overlap else None
+            try:
+                with evaluation.hook() if evaluation is not None else contextlib.nullcontext():
+                    _, params, _ = ppo.train(
+                        environment=env,
+                        num_timesteps=plan[seg],
+                        num_evals=num_evals,
+                        run_evals=evaluation is None,  # else the evaluations run in report()
+                        episode_length=int(cfg.env.episode_length),
+                        wrap_env_fn=wrap_for_training,
+                        num_envs=p.num_envs,
+                        unroll_length=p.unroll_length,
+                        batch_size=p.batch_size,
+                        num_minibatches=p.num_minibatches,
+                        num_updates_per_batch=p.num_updates_per_batch,
+                        learning_rate=lr,
+                        entropy_cost=p.entropy_cost,
+                        discounting=p.discounting,
+                        gae_lambda=p.gae_lambda,
+                        clipping_epsilon=p.clipping_epsilon,
+                        reward_scaling=p.reward_scaling,
+                        normalize_observations=p.normalize_observations,
+                        max_grad_norm=p.max_grad_norm,
+                        num_eval_envs=p.num_eval_envs,
+                        deterministic_eval=p.deterministic_eval,
+                        network_factory=factory,
+                        seed=int(cfg.train.seed) + seg,
+                        # segment 0: Brax initialises from the seed (the same parameters every time)
+                        restore_params=restore_params,
+                        # a host callback in the training step (train.log_every; 0: none, and the
+                        # step is then kept by the persistent compilation cache)
+                        log_training_metrics=int(cfg.train.log_every) > 0,
+                        training_metrics_steps=int(cfg.train.log_every) or None,
+                        progress_fn=report,
+                        policy_params_fn=keep_params,
+                        # pmap, not jit(vmap): the reset states then have the types of the training
+                        # step's outputs, so the step compiles once, not twice
+                        use_pmap_on_reset=True,
+                    )
+            finally:
+                if evaluation is not None:
+                    evaluation.close()
+                evaluation = None
             step += plan[seg]
             ppo_checkpoint.save(run_dir / "checkpoints", step, params, ckpt_cfg)
             record_wall()
