@@ -335,7 +335,7 @@ def test_time_limit_stops_at_the_first_evaluation_past_it_and_keeps_its_policy(t
     assert result.stopped == "time_limit" and result.env_steps == 1024
     assert (tmp_path / "run" / "checkpoints" / f"{1024:012d}").is_dir()
     lines = (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
-    assert [json.loads(x)["steps"] for x in lines] == [0, 1024]  # Brax's start eval + one
+    assert [json.loads(x)["steps"] for x in lines] == [0, 1024]  # the starting policy + one
     policy, _ = load_policy(tmp_path / "run")
     assert policy is not None
 
