@@ -23,16 +23,14 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from moim.train.config import SMOKE_SIZES  # noqa: E402
 
 # two segments of 4 PPO updates, two evaluations each (the first segment's initial one too)
 TINY = [
-    "ppo.num_envs=8",
-    "ppo.batch_size=8",
-    "ppo.num_minibatches=4",
-    "ppo.unroll_length=8",
-    "ppo.num_updates_per_batch=1",
-    "ppo.num_eval_envs=4",
-    "env.episode_length=16",
+    *SMOKE_SIZES,
     "ppo.num_timesteps=2048",
     "train.checkpoint_every=1024",
     "train.evals_per_segment=2",

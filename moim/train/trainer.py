@@ -28,8 +28,8 @@ segment, so ``--resume`` (which continues from segment ends) does not start from
 A resume may lengthen the run with another ``ppo.num_timesteps`` (never shorten it below its
 last checkpoint: that would replace its policy) and set another
 ``train.time_limit_s`` (a budget of that call), ``train.final_rollout``, ``train.log_every``
-or ``train.overlap_eval_compile`` (:data:`RESUME_KEYS`); any other change is an error. The resumed run
-continues from its last checkpoint at a segment end of the new plan and so ends exactly as an
+or ``train.overlap_eval_compile`` (:data:`RESUME_KEYS`); any other change is an error. The
+resumed run continues from its last checkpoint at a segment end of the new plan and so ends exactly as an
 uninterrupted run of the new length. A run whose last segment was shorter (its length was not
 a multiple of the segment length, e.g. any run shorter than ``train.checkpoint_every``) has no
 checkpoint at a segment end of a longer plan there: its last segment is trained again, from the
