@@ -439,12 +439,20 @@ def test_brax_evaluator_compiles_its_program_once():
 def test_overlapped_evaluation_gives_brax_metrics_and_compiles_on_its_own_thread():
     """train.overlap_eval_compile: Brax's evaluator is built, and its program compiled, on a
     second thread; the evaluations then give the metrics of an evaluator built in place (same
-    key sequence, starting parameters first), and the main thread compiles no evaluation."""
+    key sequence, starting parameters first), and the main thread compiles no evaluation.
+    The second thread traces nothing before the main thread has lowered a large program (in
+    training, Brax's training step: traced side by side, it took ~2x as long to trace)."""
     import threading
+    import time
 
     from jax import monitoring
 
-    from moim.train.evaluation import OverlappedEvaluation
+    from moim.train.evaluation import LARGE_LOWERING_S, LOWERING_EVENT, OverlappedEvaluation
+
+    def training_step_like(x):  # ~6000 ops: its lowering takes > LARGE_LOWERING_S
+        for i in range(2000):
+            x = jnp.sin(x) * 1.0001 + i
+        return x
 
     compat.install()
     params = [
@@ -456,21 +464,29 @@ def test_overlapped_evaluation_gives_brax_metrics_and_compiles_on_its_own_thread
     timing = ("eval/walltime", "eval/epoch_eval_time", "eval/sps")
     expected = [ref.run_evaluation(p, {"training/x": 1.0}) for p in params]
 
-    overlapped = OverlappedEvaluation(initial=True)
-    with overlapped.hook():
-        ev = _toy_evaluator()  # returns at once: Brax's __init__ runs on the thread
-    assert not hasattr(ev, "_generate_eval_unroll") or overlapped._thread.is_alive()
-    assert not overlapped.compiled()  # it waits for the starting parameters
-    compiled_on = []
+    compiled_on, traced_at, lowered_at = [], [], []
 
-    def listener(event, _secs, fun_name="", **_kw):
+    def listener(event, secs, fun_name="", **_kw):
+        name = threading.current_thread().name
         if event.endswith("backend_compile_duration") and "eval_unroll" in str(fun_name):
-            compiled_on.append(threading.current_thread().name)
+            compiled_on.append(name)
+        if event.endswith("jaxpr_trace_duration") and name == "moim-evaluation-compile":
+            traced_at.append(time.monotonic())
+        if event == LOWERING_EVENT and secs >= LARGE_LOWERING_S and name == "MainThread":
+            lowered_at.append(time.monotonic())
 
     monitoring.register_event_duration_secs_listener(listener)
+    overlapped = OverlappedEvaluation(initial=True)
     try:
-        overlapped.starting_params(params[0])
-        overlapped._thread.join()
+        with overlapped.hook():  # as around ppo.train
+            ev = _toy_evaluator()  # returns at once: Brax's __init__ runs on the thread
+            assert not hasattr(ev, "_generate_eval_unroll") or overlapped._thread.is_alive()
+            overlapped.starting_params(params[0])
+            overlapped._thread.join(0.5)
+            assert not overlapped.compiled() and not traced_at  # waits for the main thread
+            jax.jit(training_step_like).lower(1.0)  # the training step's lowering
+            overlapped._thread.join()
+        assert lowered_at and traced_at and min(traced_at) > lowered_at[0]
         assert overlapped.compiled()
         got = [overlapped.evaluate(overlapped.take_initial(), {"training/x": 1.0})]
         assert overlapped.take_initial() is None  # the starting parameters are evaluated once

@@ -82,17 +82,49 @@ def test_grasp_preset_is_the_grasp_task_with_imitation_ppo():
 )
 def test_initial_policy_matches_its_network_settings(preset, mean_below, std_range):
     """The grasp preset's Gaussian policy starts as the replay (action mean ~0) with the
-    configured noise std; the imitation presets' tanh-Gaussian is Brax's plain MLP."""
+    configured noise std; the imitation presets' tanh-Gaussian is Brax's plain MLP. Their
+    networks initialise in one compiled program each (Brax's eager init compiled ~30 small
+    ones, 2.9 s on an H200); the grasp preset's normal mean init keeps Brax's eager one. The
+    values are Brax's, and Brax's checkpoints record the same settings."""
+    import functools
+
     import jax
+    from brax.training import checkpoint
     from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+    from jax import monitoring
 
     from moim.train.policy_io import network_factory
 
     net = default_config(preset, "gpu").ppo.network
     obs_size, act = 40, 7
-    nets = network_factory(net)(
-        obs_size, act, preprocess_observations_fn=running_statistics.normalize
+    factory = network_factory(net)
+    brax_factory = functools.partial(ppo_networks.make_ppo_networks, **factory.keywords)
+    assert checkpoint.network_config(40, 7, True, factory) == checkpoint.network_config(
+        40, 7, True, brax_factory
     )
+    made = [
+        f(obs_size, act, preprocess_observations_fn=running_statistics.normalize)
+        for f in (factory, brax_factory)
+    ]
+    compiles = []
+
+    def count(event, _secs, **_kw):
+        if event.endswith("backend_compile_duration"):
+            compiles.append(event)
+
+    key = jax.random.PRNGKey(3)
+    monitoring.register_event_duration_secs_listener(count)
+    try:
+        inits = [(made[0].policy_network.init(key), made[0].value_network.init(key))]
+    finally:
+        monitoring.unregister_event_duration_listener(count)
+    if preset != "grasp":
+        assert len(compiles) == 2  # one program per network
+    inits.append((made[1].policy_network.init(key), made[1].value_network.init(key)))
+    for a, b in zip(*(jax.tree_util.tree_leaves(i) for i in inits), strict=True):
+        np.testing.assert_array_equal(a, b)
+    nets = made[0]
     params = nets.policy_network.init(jax.random.PRNGKey(0))
     norm = running_statistics.init_state(jax.ShapeDtypeStruct((obs_size,), np.float32))
     obs = jax.random.normal(jax.random.PRNGKey(1), (64, obs_size))

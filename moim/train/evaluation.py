@@ -12,6 +12,11 @@ its key sequence, so their metrics equal those of Brax's own evaluations. Traini
 wait for the program: an epoch that ends while it still compiles keeps its parameters, and
 its evaluation runs at the first epoch's end (or the segment's end) after :meth:`compiled`
 turns true; its metrics.jsonl row keeps the wall time of its own epoch's end.
+
+The second thread starts its work once the main thread has lowered the training step
+(JAX's lowering event, :data:`LARGE_LOWERING_S`): tracing is Python and holds the GIL, and
+traced side by side the training step took 3.1-5.8 s to trace on the GPU hosts against
+2.3-3.0 s alone (6.7 s on this 2-core CPU), on the path to the first trained epoch.
 """
 
 from __future__ import annotations
@@ -21,6 +26,15 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
+
+# JAX's monitoring event at the end of each lowering (jaxpr to MLIR), with its duration
+LOWERING_EVENT = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+# the first program the main thread lowers, after the evaluator is built, that takes this
+# long is Brax's training step (0.8-1.9 s on the GPU hosts, 1.2-1.4 s on the CPU); the
+# small programs in between (key splits, slices) take 0.001-0.03 s
+LARGE_LOWERING_S = 0.1
+# the second thread starts at the latest this long after the evaluator is built
+MAX_WAIT_S = 20.0
 
 
 class OverlappedEvaluation:
@@ -34,14 +48,33 @@ class OverlappedEvaluation:
         self._have_params = threading.Event()
         self._build_error: BaseException | None = None
         self._pending: Any = None  # the starting parameters, until their evaluation runs
+        self._main: int | None = None  # the thread that runs ppo.train (enters hook())
+        self._main_lowered = threading.Event()  # it has lowered the training step
 
     @contextmanager
     def hook(self) -> Iterator[None]:
-        """The block's Brax ``Evaluator()`` (one per ``ppo.train``) is built by this object."""
+        """The block's Brax ``Evaluator()`` (one per ``ppo.train``) is built by this object;
+        its thread waits for the block's thread to lower its training step."""
+        from jax import monitoring
+
         from moim import compat
 
-        with compat.evaluator_hook(self._capture):
-            yield
+        self._main = threading.get_ident()
+        monitoring.register_event_duration_secs_listener(self._lowered)
+        try:
+            with compat.evaluator_hook(self._capture):
+                yield
+        finally:
+            monitoring.unregister_event_duration_listener(self._lowered)
+
+    def _lowered(self, event: str, secs: float, **_kwargs) -> None:
+        if (
+            event == LOWERING_EVENT
+            and secs >= LARGE_LOWERING_S
+            and self._thread is not None  # after the evaluator (and the training reset)
+            and threading.get_ident() == self._main
+        ):
+            self._main_lowered.set()
 
     def _capture(self, evaluator: Any, build) -> None:
         if self._thread is not None:  # a second evaluator: built where it is made
@@ -54,6 +87,8 @@ class OverlappedEvaluation:
         self._thread.start()
 
     def _work(self, build) -> None:
+        # while the main thread traces the training step, tracing here would slow it
+        self._main_lowered.wait(MAX_WAIT_S)
         try:
             build()  # Brax's __init__ (its state to donate: zeros of the reset's shapes)
         except BaseException as e:  # raised again where the evaluation is needed
@@ -102,4 +137,5 @@ class OverlappedEvaluation:
 
     def close(self) -> None:
         """Let a thread still waiting for parameters end (``ppo.train`` stopped early)."""
+        self._main_lowered.set()
         self._have_params.set()

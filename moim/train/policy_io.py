@@ -55,13 +55,43 @@ def network_factory(network: ConfigDict | dict[str, Any]):
             )
     # "tanh_normal": Brax's plain MLP with loc and a softplus scale per action; it has no
     # initial-std or mean-init settings (configs saved with such keys load unchanged)
+    make = ppo_networks.make_ppo_networks
+    if "mean_kernel_init_fn" not in kwargs:
+        # compiled as one program, a normal init scaled by its stddev rounds differently (1
+        # ulp on the CPU); Brax's (lecun) uniform inits stay bitwise the same
+        make = _with_jitted_init(make)
     return functools.partial(
-        ppo_networks.make_ppo_networks,
+        make,
         policy_hidden_layer_sizes=tuple(net["policy_hidden_layer_sizes"]),
         value_hidden_layer_sizes=tuple(net["value_hidden_layer_sizes"]),
         activation=brax_networks.ACTIVATION[net["activation"]],
         **kwargs,
     )
+
+
+def _with_jitted_init(make_networks: Callable) -> Callable:
+    """``make_networks`` whose networks initialise in one compiled program each. Brax's
+    ``ppo.train`` calls ``init`` eagerly: each layer's ops then compile one by one (~30
+    small programs, 2.9 s on an H200 before the training step could start); the values of
+    Brax's uniform inits are the same (checked bitwise on the CPU). The signature stays
+    ``make_networks``'s, which Brax's checkpoints record."""
+    import dataclasses
+
+    import jax
+
+    @functools.wraps(make_networks)
+    def make(*args, **kwargs):
+        nets = make_networks(*args, **kwargs)
+        return nets.replace(
+            policy_network=dataclasses.replace(
+                nets.policy_network, init=jax.jit(nets.policy_network.init)
+            ),
+            value_network=dataclasses.replace(
+                nets.value_network, init=jax.jit(nets.value_network.init)
+            ),
+        )
+
+    return make
 
 
 def _networks(meta: dict[str, Any]):
