@@ -5,6 +5,7 @@ flag that training sets in its ``main()`` is set here, before any test imports J
 """
 
 import os
+from contextlib import contextmanager
 
 import pytest
 
@@ -53,6 +54,25 @@ def bad_output_dirs(tmp_path):
     if Path("/proc").is_dir():
         cases[Path("/proc/moim-out")] = "cannot write here"
     return afile, cases
+
+
+@contextmanager
+def xla_compiles():
+    """The programs XLA compiles inside the block (their names, in order), from JAX's
+    monitoring events."""
+    from jax import monitoring
+
+    names: list[str] = []
+
+    def listener(event, _secs, fun_name="", **_kw):
+        if event.endswith("backend_compile_duration"):
+            names.append(str(fun_name))
+
+    monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield names
+    finally:
+        monitoring.unregister_event_duration_listener(listener)
 
 
 def pytest_collection_modifyitems(config, items):

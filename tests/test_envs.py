@@ -344,21 +344,12 @@ def test_reference_dt_must_match_or_be_resampled(tmp_path):
 
 
 def test_compat_device_put_replicated_stacks_copies_on_local_devices():
-    from jax import monitoring
+    from conftest import xla_compiles
 
     x = {"a": jnp.arange(6.0).reshape(2, 3), "b": jnp.int32(4), "c": jnp.zeros((5, 7), jnp.int8)}
     devices = jax.local_devices()
-    compiles: list[str] = []
-
-    def listener(event, _secs, **_kw):
-        if event.endswith("backend_compile_duration"):
-            compiles.append(event)
-
-    monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with xla_compiles() as compiles:
         out = compat.device_put_replicated(x, devices)
-    finally:
-        monitoring.unregister_event_duration_listener(listener)
     assert len(compiles) == 1  # one program copies every leaf
     np.testing.assert_array_equal(out["c"], np.zeros((len(devices), 5, 7), np.int8))
     np.testing.assert_array_equal(out["a"], np.stack([np.asarray(x["a"])] * len(devices)))

@@ -92,7 +92,7 @@ def test_initial_policy_matches_its_network_settings(preset, mean_below, std_ran
     from brax.training import checkpoint
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
-    from jax import monitoring
+    from conftest import xla_compiles
 
     from moim.train.policy_io import network_factory
 
@@ -100,25 +100,16 @@ def test_initial_policy_matches_its_network_settings(preset, mean_below, std_ran
     obs_size, act = 40, 7
     factory = network_factory(net)
     brax_factory = functools.partial(ppo_networks.make_ppo_networks, **factory.keywords)
-    assert checkpoint.network_config(40, 7, True, factory) == checkpoint.network_config(
-        40, 7, True, brax_factory
+    assert checkpoint.network_config(obs_size, act, True, factory) == checkpoint.network_config(
+        obs_size, act, True, brax_factory
     )
     made = [
         f(obs_size, act, preprocess_observations_fn=running_statistics.normalize)
         for f in (factory, brax_factory)
     ]
-    compiles = []
-
-    def count(event, _secs, **_kw):
-        if event.endswith("backend_compile_duration"):
-            compiles.append(event)
-
     key = jax.random.PRNGKey(3)
-    monitoring.register_event_duration_secs_listener(count)
-    try:
+    with xla_compiles() as compiles:
         inits = [(made[0].policy_network.init(key), made[0].value_network.init(key))]
-    finally:
-        monitoring.unregister_event_duration_listener(count)
     if preset != "grasp":
         assert len(compiles) == 2  # one program per network
     inits.append((made[1].policy_network.init(key), made[1].value_network.init(key)))
