@@ -264,6 +264,32 @@ def test_segments_hold_whole_updates_per_evaluation():
     assert segment_plan(one)[0] == 512_000  # the CPU default as before: 25 updates of 20,480
 
 
+def test_progress_bar_moves_at_each_evaluation_and_at_epochs_waiting_for_theirs(tmp_path, capsys):
+    """The GPU defaults log no training rows (train.log_every=0): the bar must move at each
+    evaluation, not only at segment ends, and at an epoch whose evaluation still compiles
+    (no row yet; it comes with the evaluation)."""
+    from moim.train.run_log import RunLogger
+
+    log = RunLogger(tmp_path, total_steps=2048, start_step=0, reward_names=("ee_pos",))
+
+    def evaluation(ee_sum):
+        return {"eval/episode_ee_error_m": ee_sum, "eval/avg_episode_length": 10.0}
+
+    log.progress_fn(0, evaluation(1.0))
+    log.epoch_end(512, {"training/sps": 1234.0})
+    shown = capsys.readouterr().err
+    assert "512/2.05k" in shown.rsplit("\r", 1)[-1] and "eval=compiling, sps=1234" in shown
+    assert len((tmp_path / "metrics.jsonl").read_text().splitlines()) == 1
+    log.progress_fn(512, evaluation(0.5))  # the waiting evaluation: its row, the bar stays
+    log.begin_segment(1024)
+    log.progress_fn(512, evaluation(0.2))  # the second segment's first evaluation
+    last = capsys.readouterr().err.rsplit("\r", 1)[-1]
+    assert "1.54k/2.05k" in last and "ee_cm=2.0" in last
+    log.close()
+    rows = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [r["steps"] for r in rows] == [0, 512, 1536]
+
+
 @pytest.mark.slow
 def test_tiny_ppo_run_saves_reloads_and_resumes_exactly(tmp_path, caplog):
     import logging

@@ -1,8 +1,9 @@
 """Progress of a training run: ``metrics.jsonl``, TensorBoard events and a tqdm bar.
 
 Brax calls ``progress_fn(step, metrics)`` with ``episode/...`` training metrics every
-``train.log_every`` env steps and ``eval/...`` metrics once per segment; steps are counted
-from the start of the segment, so the logger adds the segment's offset. Episode sums of
+``train.log_every`` env steps and ``eval/...`` metrics at each evaluation; steps are counted
+from the start of the segment, so the logger adds the segment's offset. The bar moves at
+each of them, and at an epoch whose evaluation waits for its program (``epoch_end``). Episode sums of
 per-step metrics are turned into per-step means (``ee_error_m`` is then the mean distance
 [m] between reference and robot end-effector over the evaluation episodes).
 """
@@ -99,12 +100,24 @@ class RunLogger:
         else:
             self._training(gstep, m)
 
+    def epoch_end(self, step: int, metrics: dict[str, Any]) -> None:
+        """An epoch ended at segment step ``step`` whose evaluation waits for its program
+        (compiling on the evaluation thread): the bar shows its steps and Brax's training
+        rate now; its row comes with the evaluation."""
+        gstep = self._offset + int(step)
+        self._advance(gstep)
+        sps = float(np.asarray(metrics.get("training/sps", 0.0)))
+        self._bar.set_postfix(eval="compiling", sps=f"{sps:.0f}")
+
+    def _advance(self, gstep: int) -> None:
+        self._bar.update(max(0, min(gstep, self._bar.total) - self._bar.n))
+
     def _training(self, gstep: int, m: dict[str, float]) -> None:
         length = m.get("episode/length", 0.0)
         ee = m.get("episode/ee_error_m", float("nan")) / length if length else float("nan")
         for k, v in m.items():
             self._tb.add_scalar(k, v, gstep)
-        self._bar.update(max(0, min(gstep, self._bar.total) - self._bar.n))
+        self._advance(gstep)
         self._bar.set_postfix(
             ee_cm=f"{100 * ee:.1f}", ep_len=f"{length:.0f}", sps=f"{m.get('episode/sps', 0):.0f}"
         )
@@ -130,6 +143,7 @@ class RunLogger:
         self._jsonl.write(json.dumps(line) + "\n")
         self._jsonl.flush()
         self.last = line
+        self._advance(gstep)
         self._bar.set_postfix(
             ee_cm=f"{100 * line.get('ee_error_m', float('nan')):.1f}",
             ep_len=f"{length:.0f}",

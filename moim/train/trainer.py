@@ -577,6 +577,8 @@ def _train(
             pending.append((int(seg_step), latest["params"], metrics, now))
             if evaluation.compiled() or past_time_limit():
                 run_pending()
+            else:
+                logger.epoch_end(seg_step, metrics)
             return
         record(seg_step, metrics)
 
