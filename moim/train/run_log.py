@@ -3,9 +3,9 @@
 Brax calls ``progress_fn(step, metrics)`` with ``episode/...`` training metrics every
 ``train.log_every`` env steps and ``eval/...`` metrics at each evaluation; steps are counted
 from the start of the segment, so the logger adds the segment's offset. The bar moves at
-each of them, and at an epoch whose evaluation waits for its program (``epoch_end``). Episode sums of
-per-step metrics are turned into per-step means (``ee_error_m`` is then the mean distance
-[m] between reference and robot end-effector over the evaluation episodes).
+each of them, and at an epoch whose evaluation waits for its program (``epoch_end``).
+Episode sums of per-step metrics are turned into per-step means (``ee_error_m`` is then the
+mean distance [m] between reference and robot end-effector over the evaluation episodes).
 """
 
 from __future__ import annotations
