@@ -88,7 +88,7 @@ class RunLogger:
         self._offset = offset
 
     def end_segment(self, step: int) -> None:
-        self._bar.update(max(0, step - self._bar.n))
+        self._advance(step)
 
     def progress_fn(self, step: int, metrics: dict[str, Any], at: float | None = None) -> None:
         """Log Brax's metrics at segment step ``step``; an evaluation row's ``wall_time_s`` is
