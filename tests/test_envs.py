@@ -184,6 +184,7 @@ def test_servo_target_observation_and_residual_smoothing(improved):
     for action in (0.5, -0.5):
         state = step(state, jnp.full(env.action_size, action))
         q = state.pipeline_state.qpos[:nj]
+        assert state.obs.shape == (env.observation_size,)
         np.testing.assert_allclose(state.obs[-nj:], state.info["target"] - q, atol=1e-6)
     np.testing.assert_allclose(state.obs[base - env.action_size : base], -0.5)  # last action
     # smoothing 0.5: the residual is a blend of both actions' (the filter started from 0)

@@ -144,13 +144,19 @@ def forward_kinematics(
     adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in spec.joints])
     sids = np.array([model.site(spec.sites[r]).id for r in SITE_ROLES])
     bids = np.array([model.body(b).id for b in spec.link_bodies])
-    sites = np.empty((len(qpos), len(sids), 3))
-    links = np.empty((len(qpos), len(bids), 3))
-    for t, q in enumerate(qpos):
-        data.qpos[adr] = q
+    # whole rows in, whole arrays out, indexed once after the loop: the per-frame Python work
+    # is most of the time (long banks have 10^5 frames)
+    full = np.tile(data.qpos, (len(qpos), 1))
+    full[:, adr] = qpos
+    sites = np.empty((len(qpos), model.nsite, 3))
+    links = np.empty((len(qpos), model.nbody, 3))
+    q_in, site_out, body_out = data.qpos, data.site_xpos, data.xpos
+    for t in range(len(qpos)):
+        q_in[:] = full[t]
         mujoco.mj_kinematics(model, data)
-        sites[t], links[t] = data.site_xpos[sids], data.xpos[bids]
-    return sites, links
+        sites[t] = site_out
+        links[t] = body_out
+    return sites[:, sids], links[:, bids]
 
 
 def build_bank(
