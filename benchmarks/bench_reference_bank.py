@@ -20,27 +20,17 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5, help="builds to time (default 5)")
     args = ap.parse_args()
 
-    from moim.envs.config import control_dt
-    from moim.envs.reference_bank import build_bank
+    from moim.envs.imitation import imitation_bank
     from moim.robots import get_robot
     from moim.train.cli import default_references
     from moim.train.config import default_config
 
     refs, _ = default_references("improved")
     env_cfg = default_config("improved", "cpu").env
-    spec = get_robot(env_cfg.robot)
-    model = spec.load_model("mjx")
+    model = get_robot(env_cfg.robot).load_model("mjx")
     for i in range(args.repeat):
         t = time.perf_counter()
-        bank = build_bank(
-            refs,
-            spec,
-            model,
-            control_dt(env_cfg),
-            resample_dt=bool(env_cfg.reference.resample),
-            augment_copies=int(env_cfg.reference.get("augment_copies", 0)),
-            augment_offset_rad=float(env_cfg.reference.get("augment_offset_rad", 0.0)),
-        )
+        bank = imitation_bank(env_cfg, refs, model)
         took = time.perf_counter() - t
         print(f"build {i + 1}: {bank.num_clips} clips, {len(bank.qpos):,} frames in {took:.2f} s")
 

@@ -54,16 +54,7 @@ class ImitationEnv(Env):
             model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
         self.mj_model = model
         self.dt = control_dt(config)
-        self.bank: ReferenceBank = build_bank(
-            references,
-            self.spec,
-            model,
-            self.dt,
-            resample_dt=bool(config.reference.resample),
-            paths=paths,
-            augment_copies=int(config.reference.get("augment_copies", 0)),
-            augment_offset_rad=float(config.reference.get("augment_offset_rad", 0.0)),
-        )
+        self.bank: ReferenceBank = imitation_bank(config, references, model, paths)
         self._mx = mjx.put_model(model)
         # MuJoCo ids, resolved once.
         self._qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in self.spec.joints])
@@ -305,6 +296,26 @@ class ImitationEnv(Env):
             "site_pos": data.site_xpos[self._sites],
             "link_pos": data.xpos[self._links],
         }
+
+
+def imitation_bank(
+    config: ConfigDict,
+    references: Sequence[ReferenceMotion],
+    model: mujoco.MjModel,
+    paths: Sequence[str | None] | None = None,
+) -> ReferenceBank:
+    """The env's reference bank for env config ``config``: its robot, control period,
+    resampling and offset augmentation (``reference.*``), kinematics from ``model``."""
+    return build_bank(
+        references,
+        get_robot(config.robot),
+        model,
+        control_dt(config),
+        resample_dt=bool(config.reference.resample),
+        paths=paths,
+        augment_copies=int(config.reference.get("augment_copies", 0)),
+        augment_offset_rad=float(config.reference.get("augment_offset_rad", 0.0)),
+    )
 
 
 def make_env(
