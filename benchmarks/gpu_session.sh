@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One lent-GPU session of moim benchmarks, in parts that each fit one 10-minute device call.
 #
-#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | compile | ppo | general | grasp | study)
+#   bash benchmarks/gpu_session.sh PART        (PART: speed | accuracy | compile | ppo | general | grasp | study | pace)
 #
 # Run from the repository root on the GPU machine, with .whl/ (`../shared/tools/device_wheels.sh
 # && ../shared/tools/device_wheels.sh tqdm==4.70.1 filelock==4.6.1`, the pins of pyproject.toml)
@@ -33,9 +33,13 @@
 #            .jax_cache with MOIM_JAX_CACHE=$PWD/.jax_cache);
 #   study:   the same motions with the study preset (equal budget), then the study preset on
 #            the study's own reference with the study's 2e6-step budget (only this one
-#            without gpu_refs/).
+#            without gpu_refs/);
+#   pace:    the shipped policy's recipe on the protocol's fourteen training motions at the
+#            default pace (gpu_refs/pace/, `python benchmarks/generalisation.py prepare` with
+#            --dir gpu_refs/pace; STEPS env steps, 20M), then `python -m moim.eval` of it on the
+#            unseen motions and on the fourteen, beside PD replay (metrics.json of each).
 set -uo pipefail
-part=${1:?usage: gpu_session.sh speed|accuracy|compile|ppo|general|grasp|study}
+part=${1:?usage: gpu_session.sh speed|accuracy|compile|ppo|general|grasp|study|pace}
 shift  # the rest: extra arguments for the accuracy/grasp run (e.g. --set ppo.num_envs=...)
 OUT=${OUT:-/tmp/moim_gpu}
 mkdir -p "$OUT/$part"
@@ -184,6 +188,20 @@ study)
   train study_sample --config study --reference data/samples/seed/sample_video_reference_qpos6.npz \
     --set ppo.num_timesteps=2000000 --set ppo.num_envs=2048 --set ppo.batch_size=256 \
     --set ppo.num_minibatches=8 --set train.checkpoint_every=2000000 --set train.evals_per_segment=5
+  ;;
+pace)
+  refs=gpu_refs/pace
+  train=$(python3 benchmarks/generalisation.py references fourteen --dir $refs)
+  unseen=$(python3 benchmarks/generalisation.py references unseen --dir $refs)
+  train general_pace --reference $train --set ppo.num_timesteps=${STEPS:-20000000} \
+    --set train.checkpoint_every=${STEPS:-20000000} --set train.evals_per_segment=8 \
+    --set env.action.smoothing_on=residual --set env.action.smoothing=0.2 "$@"
+  for split in unseen train; do
+    [ $split = unseen ] && set -- $unseen || set -- $train
+    timeout "${EVAL_LIMIT_S:-150}" python3 -m moim.eval --run /tmp/runs/general_pace --reference "$@" \
+      --baselines replay --no-video --out /tmp/eval_$split 2>&1 | grep -v warp | tee -a "$log"
+    mkdir -p "$OUT/$part/eval_$split" && cp /tmp/eval_$split/metrics.json "$OUT/$part/eval_$split/"
+  done
   ;;
 *) echo "unknown part $part"; exit 2 ;;
 esac

@@ -50,6 +50,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="improved",
         help="retargeting mode (default: improved)",
     )
+    from moim.retarget.cli import add_pace_argument
+
+    add_pace_argument(p)
     p.add_argument(
         "--config",
         choices=("improved", "study"),
@@ -149,6 +152,9 @@ def check_options(args: argparse.Namespace, backend: str, out: Path) -> None:
         raise UnknownNameError("robot (--robot)", e.name, e.known) from None
     except ConfigError as e:
         raise ConfigError(f"--robot: {e}") from None
+    from moim.retarget.cli import pace_overrides
+
+    args.retarget_set = pace_overrides(args.pace, args.mode, args.retarget_set)
     try:
         rcfg = make_config(args.mode, args.robot, overrides=args.retarget_set)
     except ConfigError as e:

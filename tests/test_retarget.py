@@ -151,7 +151,7 @@ def test_fk_of_q_star_retargets_to_q_star(spec):
         overrides={
             **FAST,
             "smoothing.cutoff_hz": 0.0,
-            "timing.auto_time_scale": False,
+            "timing.pace": "realtime",
             "timing.dt": 1 / fps,
         },
     )
@@ -199,16 +199,24 @@ def test_deterministic(sample):
 
 
 def test_improved_on_real_sample_quality(sample):
-    ref = retarget(short(sample, 60), "improved", overrides={"timing.max_time_scale": 4.0})
+    """The default pace (fastest): every limit kept, never faster than the person, the
+    person's arm followed."""
+    ref = retarget(short(sample, 60), "improved")
     q = ref.quality
+    assert q["pace"] == "fastest" and q["timing_rule"] == "optimal"
     assert q["max_limit_violation_rad"] == 0.0 and q["max_speed_ratio"] <= 1.0 + 1e-9
+    assert q["max_acc_ratio"] <= 1.0 + 1e-9
     assert q["segment_cosine"]["upper_arm"]["mean"] > 0.95
+    assert q["wrist_error_reachable_m"]["mean"] < 0.02
     assert (
         1.0 <= q["time_scale"] <= 4.0
         and ref.settings["timing"]["time_scale_used"] == q["time_scale"]
     )
+    assert q["slowdown"]["overall"] == q["time_scale"] and q["slowdown"]["min"] >= 0.99
     assert 0.8 < q["amplitude_kept_mean"] < 1.2
-    assert ref.dt == 0.02 and np.allclose(np.diff(ref.source_time), 0.02 / q["time_scale"])
+    step = np.diff(ref.source_time)
+    assert ref.dt == 0.02 and step.min() >= 0.0 and step.max() <= 0.02 * (1 + 1e-6)
+    assert np.isclose(ref.source_time[-1], (60 - 1) / sample.fps, atol=0.02)
 
 
 def test_warped_time_grid_plays_each_stretch_at_its_slow_down_and_holds():
@@ -248,26 +256,31 @@ def test_local_time_grid_slows_each_row_at_least_as_it_asks_and_eases():
     assert (dt / np.diff(capped)).max() <= 4.0 * (1 + 1e-6) and len(capped) < len(st)
 
 
-def test_a_local_time_scale_slows_only_the_fast_stretch(spec):
-    """A slow swing with one quick flick of joint 1: the uniform time scale plays the whole
-    clip at the flick's slow-down, the local one only the flick; both keep the speed limits
-    and track the wrist."""
+def test_the_fastest_pace_slows_only_the_fast_stretch(spec):
+    """A slow swing with one quick flick of joint 1: the uniform rule plays the whole clip at
+    the flick's slow-down, the local rule and the time-optimal retiming only the flick; all
+    keep the speed limits and track the wrist."""
     fps = 50.0
     q = _smooth_q(spec, 300, fps)
     t = np.arange(300) / fps
     q[:, 0] += 0.6 * np.tanh((t - 3.0) / 0.1)  # ~6 rad/s at its peak, joint 1's limit ~1.5
     motion = _synthetic_motion(spec, q, fps)
     base = {**FAST, "smoothing.cutoff_hz": 0.0}
-    uniform = retarget(motion, "improved", overrides=base)
-    local = retarget(motion, "improved", overrides={**base, "timing.local_time_scale": True})
+    uniform = retarget(motion, "improved", overrides={**base, "timing.rule": "uniform"})
+    local = retarget(motion, "improved", overrides={**base, "timing.rule": "local"})
+    optimal = retarget(motion, "improved", overrides=base)
     assert uniform.quality["time_scale"] > 3.0
-    assert local.num_frames < 0.6 * uniform.num_frames
-    assert local.quality["time_scale_range"][0] == 1.0  # the swing plays at real time
-    assert np.isclose(local.quality["time_scale_range"][1], uniform.quality["time_scale"])
-    for ref in (uniform, local):
+    for ref in (local, optimal):
+        assert ref.num_frames < 0.6 * uniform.num_frames
+        assert np.isclose(ref.quality["time_scale_range"][0], 1.0)  # the swing: real time
+        assert ref.quality["time_scale_range"][1] > 1.05  # the flick's second is slower
+    assert optimal.quality["timing_rule"] == "optimal" and local.quality["timing_rule"] == "local"
+    for ref in (uniform, local, optimal):
         assert ref.quality["max_speed_ratio"] <= 1.0 + 1e-9
+        assert ref.quality["max_acc_ratio"] <= 1.0 + 1e-9
         assert ref.quality["wrist_error_m"]["max"] < 5e-3
     assert "(local 1-" in format_report(local.quality)
+    assert "pace fastest: " in format_report(optimal.quality)
 
 
 def test_bad_override_and_mode(sample):

@@ -73,11 +73,13 @@ def test_ik_helpers_follow_each_robots_limits(panda):
 
 
 def _retarget_unfiltered(motion: HumanMotion, fps: float, **settings):
-    """Retarget onto the Panda frame for frame: no low-pass, no time scaling."""
+    """Retarget onto the Panda frame for frame: no low-pass, no time scaling, speed limits
+    alone (the Panda's acceleration limits would let the arm lag these brisk motions)."""
     overrides = {
         **FAST,
         "smoothing.cutoff_hz": 0.0,
-        "timing.auto_time_scale": False,
+        "timing.pace": "realtime",
+        "timing.limit_acceleration": False,
         "timing.dt": 1 / fps,
         **settings,
     }
@@ -193,11 +195,11 @@ def test_a_one_sided_elbow_moves_onto_its_mirrored_branch(panda, restart_tol):
 
 
 def test_the_source_holds_still_while_a_one_sided_elbow_changes_branch(panda):
-    """With the automatic time scale the source waits while the arm moves onto its mirrored
+    """With the uniform pace rule the source waits while the arm moves onto its mirrored
     branch (its joints at their speed limits), so the motion does not run on without it."""
     fps = 50.0
     motion = _through_the_straight_arm(fps)
-    ref = _retarget_unfiltered(motion, fps, **{"timing.auto_time_scale": True})
+    ref = _retarget_unfiltered(motion, fps, **{"timing.pace": "fastest", "timing.rule": "uniform"})
     still = np.diff(ref.source_time) < 1e-5
     assert ref.quality["branch_restarts"] >= 1
     # the move turns joint 3 by ~pi: ~1.4 s at 2.175 rad/s, all of it held

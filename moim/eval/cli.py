@@ -466,8 +466,8 @@ def check_source_video(path: Path) -> None:
         )
 
 
-def source_times(rollout, ref):
-    """Source-motion time [s] (T,) shown by each rollout row.
+def first_reference_time(rollout, ref) -> float:
+    """Reference time [s] (row index x the reference's dt) of the rollout's first row.
 
     Row ``t`` shows reference frame ``meta["frames"][0] + t`` at the rollout's dt (the env's
     rollouts record it); otherwise the first row is located in ``ref`` near
@@ -478,18 +478,47 @@ def source_times(rollout, ref):
     t_ref = np.arange(ref.num_frames) * ref.dt
     frames = rollout.meta.get("frames")
     if frames:
-        t0 = float(frames[0]) * rollout.dt
+        return float(frames[0]) * rollout.dt
     else:
         start = float(rollout.meta.get("start_frame", 0)) * rollout.dt
 
         def q_at(t: float) -> np.ndarray:
             return np.array([np.interp(t, t_ref, col) for col in ref.qpos.T])
 
-        t0 = min(
+        return min(
             (start + k * rollout.dt for k in range(3)),
             key=lambda t: float(np.abs(q_at(t) - rollout.ref_qpos[0]).sum()),
         )
+
+
+def source_times(rollout, ref):
+    """Source-motion time [s] (T,) shown by each rollout row (:func:`first_reference_time`)."""
+    import numpy as np
+
+    t_ref = np.arange(ref.num_frames) * ref.dt
+    t0 = first_reference_time(rollout, ref)
     return np.interp(t0 + np.arange(rollout.num_steps) * rollout.dt, t_ref, ref.source_time)
+
+
+def person_on_rollouts(controllers: dict, refs: dict) -> dict:
+    """``{controller: {reference: PersonRows}}`` for the references that store the person."""
+    import numpy as np
+
+    from moim.eval.imitation import person_rows
+
+    out: dict = {}
+    for c, per in controllers.items():
+        for name, r in per.items():
+            ref = refs.get(name, (None, None))[1]
+            if ref is None or ref.human_points is None or ref.source_time is None:
+                continue
+            if not np.isfinite(ref.human_points).all():
+                continue
+            first = first_reference_time(r, ref) / ref.dt
+            out.setdefault(c, {})[name] = person_rows(
+                ref.human_points, ref.source_time, ref.dt, first, r.num_steps, r.dt
+            )
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -541,7 +570,15 @@ def run(args: argparse.Namespace) -> int:
         "runs": info.get("runs", {}),
         "deterministic": True,
     }
-    report = build_report(controllers, policy, thresholds, spec.joints, meta, spec.link_bodies)
+    report = build_report(
+        controllers,
+        policy,
+        thresholds,
+        spec.joints,
+        meta,
+        spec.link_bodies,
+        person_on_rollouts(controllers, refs),
+    )
     clear_earlier_evaluation(out, keep=("rollouts",) if args.rollout else ())
     if not args.rollout:  # keep what was run, to re-evaluate with --rollout
         for c, per in controllers.items():

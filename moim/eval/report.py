@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from moim.eval import imitation
 from moim.eval import metrics as M
+from moim.eval.imitation import PersonRows
 from moim.motion.rollout import Rollout
 
 FORMAT = "moim.eval_report"
@@ -63,6 +65,7 @@ DEFINITIONS: dict[str, str] = {
     "sum_j |q_ref - q| < success_joint_sum_rad",
     "torque_saturation_share": "share of frames where any |torque| >= saturation_frac * limit",
     "reward_terms_mean": "time mean of each logged reward term (unitless, as the env logs it)",
+    **imitation.DEFINITIONS,
 }
 
 _MEANS = (
@@ -171,13 +174,36 @@ def controller_report(
     thresholds: Thresholds = Thresholds(),
     joint_names: Sequence[str] | None = None,
     link_names: Sequence[str] | None = None,
+    people: Mapping[str, PersonRows] | None = None,
 ) -> dict[str, Any]:
-    """``{"per_reference": {name: metrics}, "overall": metrics}`` for one controller."""
+    """``{"per_reference": {name: metrics}, "overall": metrics}`` for one controller.
+
+    ``people``: the person on each rollout's rows (:func:`moim.eval.imitation.person_rows`),
+    for the references that store one; their metrics get a ``person`` block
+    (:mod:`moim.eval.imitation`), and the overall one pools those references.
+    """
+    people = people or {}
     per = {
         name: rollout_metrics(r, thresholds, joint_names, link_names)
         for name, r in rollouts.items()
     }
-    return {"per_reference": per, "overall": overall_metrics(per, thresholds)}
+    overall = overall_metrics(per, thresholds)
+    shared = [n for n in rollouts if n in people]
+    for n in shared:
+        r = rollouts[n]
+        per[n]["person"] = imitation.person_metrics(
+            r.site_pos, r.ref_site_pos, people[n], r.dt, thresholds.lag_max_shift_s
+        )
+    if shared:
+        overall["person"] = imitation.pooled_person_metrics(
+            [rollouts[n].site_pos for n in shared],
+            [rollouts[n].ref_site_pos for n in shared],
+            [people[n] for n in shared],
+            [rollouts[n].dt for n in shared],
+            thresholds.lag_max_shift_s,
+        )
+        overall["person"]["references"] = len(shared)
+    return {"per_reference": per, "overall": overall}
 
 
 def compare(policy: Mapping[str, Any], baseline: Mapping[str, Any], name: str) -> dict[str, Any]:
@@ -225,14 +251,18 @@ def build_report(
     joint_names: Sequence[str] | None = None,
     meta: Mapping[str, Any] | None = None,
     link_names: Sequence[str] | None = None,
+    people: Mapping[str, Mapping[str, PersonRows]] | None = None,
 ) -> dict[str, Any]:
     """The whole report for ``{controller: {reference name: Rollout}}``.
 
     ``policy`` names the controller under test; every other controller is a baseline it is
     compared with, overall and per reference (on the references both were run on).
+    ``people`` (``{controller: {reference name: PersonRows}}``) adds the robot against the
+    person (:mod:`moim.eval.imitation`) where a reference stores the person.
     """
+    people = people or {}
     reports = {
-        c: controller_report(rs, thresholds, joint_names, link_names)
+        c: controller_report(rs, thresholds, joint_names, link_names, people.get(c))
         for c, rs in controllers.items()
     }
     comparisons: dict[str, Any] = {}
@@ -252,6 +282,8 @@ def build_report(
                 },
             }
     summary = [c["overall"]["verdict"] for c in comparisons.values()]
+    if policy in reports and "person" in reports[policy]["overall"]:
+        summary.append(imitation.person_summary(reports[policy]["overall"]["person"]))
     if policy in reports and reports[policy]["overall"]["chatters"]:
         summary.append(chatter_warning(reports[policy], thresholds))
     return {

@@ -4,7 +4,9 @@ The input format is detected from the file (``--format`` overrides it). ``--mode
 is the study's method, ``--mode improved`` (default) moim's whole-arm retargeting. Settings
 are changed with ``--set key=value`` (repeatable; see ``moim.retarget.settings``), e.g.
 ``--set smoothing.cutoff_hz=4 --set timing.dt=0.01``; every setting used is stored in the
-output, with the quality report, which is also printed. On any error nothing is written.
+output, with the quality report, which is also printed. ``--pace fastest|realtime|xF`` sets
+how fast the robot plays the person's motion (``timing.pace``). On any error nothing is
+written.
 """
 
 from __future__ import annotations
@@ -13,6 +15,34 @@ import argparse
 from pathlib import Path
 
 help = "retarget human arm motion (video pose, mocap) onto the robot -> reference .npz"
+
+
+def add_pace_argument(p: argparse.ArgumentParser, flag: str = "--pace") -> None:
+    p.add_argument(
+        flag,
+        default=None,
+        metavar="PACE",
+        help="how fast the robot plays the person's motion (improved mode): fastest (default: "
+        "each stretch as fast as the joint limits allow, never faster than the person), "
+        "realtime (the person's clock; the limits leave what error they must), or xF (a fixed "
+        "slow-down, e.g. x2.5); the setting timing.pace",
+    )
+
+
+def pace_overrides(pace: str | None, mode: str, overrides: list[str]) -> list[str]:
+    """``overrides`` with ``--pace`` as the setting ``timing.pace`` (checked with the rest);
+    --pace with the faithful mode, whose timing is the study's, is refused."""
+    from moim.errors import ConfigError
+
+    if pace is None:
+        return list(overrides)
+    if mode != "improved":
+        raise ConfigError(
+            "--pace applies to --mode improved (the faithful mode keeps the study's timing)"
+        )
+    if any(o.split("=", 1)[0].strip() == "timing.pace" for o in overrides):
+        raise ConfigError("give the pace once: --pace or --set timing.pace, not both")
+    return [*overrides, f"timing.pace={pace}"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,6 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", default=None, help="input format (default: detected from the file)")
     p.add_argument("--fps", type=float, default=None, help="override the source frame rate [Hz]")
     p.add_argument("--robot", default="iiwa14", help="robot name (default iiwa14)")
+    add_pace_argument(p)
     p.add_argument(
         "--set",
         dest="overrides",
@@ -57,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     check_not_input(out, args.input)
     if args.fps is not None and not args.fps > 0:  # NaN too
         raise ConfigError(f"--fps must be positive, got {args.fps}")
-    make_config(args.mode, args.robot, args.overrides)  # --robot and every --set
+    args.overrides = pace_overrides(args.pace, args.mode, args.overrides)
+    make_config(args.mode, args.robot, args.overrides)  # --robot, --pace and every --set
     motion = load_motion(args.input, format=args.format, arm=args.arm)
     if args.fps is not None:
         motion = dataclasses.replace(motion, fps=float(args.fps))

@@ -9,6 +9,7 @@ is :func:`moim.retarget.quality.quality_report`.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,12 +22,13 @@ from moim.config import to_dict
 from moim.errors import ConfigError, InputError
 from moim.motion.human import HumanMotion
 from moim.motion.reference import ReferenceMotion
-from moim.retarget import densify, quality, smoothing, timing
+from moim.retarget import densify, quality, retime, smoothing, timing
 from moim.retarget.base_matching import base_match
 from moim.retarget.body_frame import to_robot_frame
 from moim.retarget.ik_faithful import PointIK, solve_point_path
 from moim.retarget.ik_improved import ArmIK, PathSolution, reachable_frames
 from moim.retarget.rescale import chain_lengths, rescale_chain
+from moim.retarget.settings import parse_pace
 from moim.robots import RobotSpec, get_robot
 from moim.robots.kinematics import Kinematics
 
@@ -184,35 +186,169 @@ def _targets(
 def _playback(
     probe: PathSolution, st: np.ndarray, motion: HumanMotion, tm: ConfigDict, spec: RobotSpec
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """The rows' source times, slow-down per row and overall slow-down [robot s / source s]
-    from a velocity-unconstrained IK pass ``probe`` over the rows ``st`` at ``tm.time_scale``:
-    one factor for the clip (its fastest rows' speeds) or, with ``tm.local_time_scale``, one
-    per stretch. A restart's jump onto the mirrored elbow branch is not a speed of the
-    motion: the source holds still while the arm moves there at its speed limits."""
-    dt, scale = float(tm.dt), float(tm.time_scale)
+    """The "uniform" and "local" rules: the rows' source times, slow-down per row and overall
+    slow-down [robot s / source s] from a velocity-unconstrained IK pass ``probe`` over the
+    rows ``st`` at the person's clock: one factor for the clip (its fastest rows' speeds) or,
+    with ``tm.rule == "local"``, one per stretch. A restart's jump onto the mirrored elbow
+    branch is not a speed of the motion: the source holds still while the arm moves there at
+    its speed limits."""
+    dt = float(tm.dt)
     duration = (motion.num_frames - 1) / motion.fps
     ratio = timing.speed_ratios(probe.q, dt, spec.velocity_limits, tm.speed_margin)
     # a restart's move takes the robot time its joint speeds ask for, the source held
     holds = list(zip(st[probe.restarts - 1], dt * ratio[probe.restarts], strict=True))
-    if tm.local_time_scale:
+    if tm.rule == "local":
         ratio[probe.restarts] = 0.0
         rows, slowdown = timing.local_time_grid(
-            st, ratio, duration, dt, scale, tm.local_window_s, tm.max_time_scale, holds
+            st, ratio, duration, dt, 1.0, tm.local_window_s, tm.max_time_scale, holds
         )
     else:
         steps = np.abs(np.diff(probe.q, axis=0))  # [rad] per row
         motion_steps = np.delete(steps, probe.restarts - 1, axis=0)
         peak = np.percentile(motion_steps, tm.speed_percentile, axis=0) / dt
-        scale = scale * timing.required_time_scale(
-            peak, spec.velocity_limits, tm.speed_margin, tm.max_time_scale / scale
+        scale = timing.required_time_scale(
+            peak, spec.velocity_limits, tm.speed_margin, tm.max_time_scale
         )
         if not holds:
             rows = timing.time_grid(motion.num_frames, motion.fps, dt, scale)
             return rows, np.full(len(rows), scale), scale
         rows, slowdown = timing.warped_time_grid([0.0], [scale], duration, dt, holds)
-    if duration > 0:  # robot time over source time, holds included
-        scale = (len(rows) - 1) * dt / duration
-    return rows, slowdown, scale
+    return rows, slowdown, _overall_slowdown(rows, dt, duration)
+
+
+def _overall_slowdown(rows: np.ndarray, dt: float, duration: float) -> float:
+    """Robot time over source time of the whole clip (1 for a clip of one frame)."""
+    return (len(rows) - 1) * dt / duration if duration > 0 else 1.0
+
+
+def _limits(
+    spec: RobotSpec, tm: ConfigDict, margin: float = 1.0
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Joint speed (J,) [rad/s], acceleration (J,) [rad/s^2] and jerk (J,) [rad/s^3] limits
+    divided by ``margin``; acceleration and jerk None where the robot has none or
+    ``tm.limit_acceleration`` is off."""
+    on = bool(tm.limit_acceleration)
+    acc = spec.acceleration_limits if on else None
+    jerk = spec.jerk_limits if on else None
+    return (
+        spec.velocity_limits / margin,
+        None if acc is None else acc / margin,
+        None if jerk is None else jerk / margin,
+    )
+
+
+@dataclass
+class _Timed:
+    """The rows of a reference before the final limit guard: source times (N,) [s], joint
+    angles (N, J) [rad], the unsmoothed pipeline's angles on the same rows (or None), the
+    branch restarts, the IK's frames and iterations, and the seconds spent retiming."""
+
+    st: np.ndarray
+    q: np.ndarray
+    q_unsmoothed: np.ndarray | None
+    restarts: int
+    ik_frames: int
+    ik_iterations: int
+    retime_seconds: float = 0.0
+
+
+# Speed-ups over the time-optimal timing tried against ``timing.lag_budget_m``, fastest first.
+SPEED_UPS = (1.5, 1.25)
+# The lag budget's 95th percentile, as a multiple of its mean.
+LAG_P95 = 2.5
+
+
+def _wrist_error(spec: RobotSpec, q: np.ndarray, human: np.ndarray) -> np.ndarray:
+    """Wrist site of ``q`` (N, J) [rad] to the human wrist target of ``human`` (N, 4, 3) [m]."""
+    return np.linalg.norm(Kinematics(spec).sites(q)[:, 2] - human[:, 3], axis=1)
+
+
+def _faster_within_budget(
+    plan: retime.Retimed, path_q: np.ndarray, st0: np.ndarray, ik: ArmIK, targets, spec, tm
+) -> tuple[retime.Retimed, int, int]:
+    """``plan`` (the time-optimal timing of the path ``path_q`` at ``st0``), or the fastest of
+    :data:`SPEED_UPS` times it whose rows, solved again by the speed-limited IK and kept
+    within the real limits, stay within ``tm.lag_budget_m`` of ``plan``'s wrist error to the
+    person (mean; ``LAG_P95`` times it at the 95th percentile). Returns the timing kept and
+    the IK's frames and iterations spent trying."""
+    budget, dt = float(tm.lag_budget_m), float(tm.dt)
+    frames = iters = 0
+    if budget <= 0:
+        return plan, frames, iters
+    vmax, amax, _ = _limits(spec, tm, tm.speed_margin)
+    base = _wrist_error(spec, plan.q, targets(plan.source_time))
+    for up in SPEED_UPS:
+        fast = retime.time_optimal(path_q, st0, dt, up * vmax, None if amax is None else up * amax)
+        human = targets(fast.source_time)
+        sol = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=True)
+        frames, iters = frames + len(fast.q), iters + int(sol.iterations.sum())
+        q = retime.limit_filter(sol.q, dt, *_limits(spec, tm), spec.joint_limits)
+        err = _wrist_error(spec, q, human)
+        if (
+            err.mean() <= base.mean() + budget
+            and np.percentile(err, 95) <= np.percentile(base, 95) + LAG_P95 * budget
+        ):
+            return (
+                retime.Retimed(q=q, source_time=fast.source_time, slowdown=fast.slowdown),
+                frames,
+                iters,
+            )
+    return plan, frames, iters
+
+
+def _time_optimal(
+    ik_for, targets, raw_targets, motion: HumanMotion, tm: ConfigDict, spec: RobotSpec
+) -> _Timed:
+    """The "optimal" rule of the "fastest" pace: the IK's path at the person's clock, with no
+    joint asked for more than ``max_local_slowdown`` times its speed limit, retimed by
+    :func:`moim.retarget.retime.time_optimal`."""
+    dt, k = float(tm.dt), float(tm.max_local_slowdown)
+    st0 = timing.time_grid(motion.num_frames, motion.fps, dt, 1.0)
+    human0 = targets(st0)
+    ik = ik_for(dt * k)
+    path = ik.solve_path(human0[:, 3], human0[:, 2], velocity_limits=True)
+    frames, iters = len(st0), int(path.iterations.sum())
+    if len(st0) < 2:
+        return _Timed(st0, path.q, None, 0, frames, iters)
+    t0 = time.perf_counter()
+    plan = retime.time_optimal(path.q, st0, dt, *_limits(spec, tm, tm.speed_margin)[:2])
+    retime_s = time.perf_counter() - t0
+    plan, f, i = _faster_within_budget(plan, path.q, st0, ik_for(dt), targets, spec, tm)
+    frames, iters = frames + f, iters + i
+    q_un = None
+    if raw_targets is not None:
+        raw0 = raw_targets(st0)
+        un = ik.solve_path(raw0[:, 3], raw0[:, 2], velocity_limits=True)
+        frames, iters = frames + len(st0), iters + int(un.iterations.sum())
+        q_un = CubicSpline(st0, un.q, axis=0)(plan.source_time)
+    return _Timed(plan.source_time, plan.q, q_un, int(path.restarts.size), frames, iters, retime_s)
+
+
+def _fixed_or_rule(
+    ik_for, targets, raw_targets, motion: HumanMotion, tm: ConfigDict, spec: RobotSpec, factor
+) -> _Timed:
+    """A fixed slow-down ``factor`` (realtime = 1), or, with ``factor`` None, the "uniform" or
+    "local" rule: the rows' source times, then the velocity-limited IK over them."""
+    dt = float(tm.dt)
+    ik = ik_for(dt)
+    frames = iters = 0
+    if factor is None:
+        st = timing.time_grid(motion.num_frames, motion.fps, dt, 1.0)
+        probe = ik.solve_path(targets(st)[:, 3], targets(st)[:, 2], velocity_limits=False)
+        frames, iters = len(st), int(probe.iterations.sum())
+        st, _, _ = _playback(probe, st, motion, tm, spec)
+    else:
+        st = timing.time_grid(motion.num_frames, motion.fps, dt, factor)
+    human = targets(st)
+    sol = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=True)
+    frames, iters = frames + len(st), iters + int(sol.iterations.sum())
+    q_un = None
+    if raw_targets is not None:
+        raw = raw_targets(st)
+        un = ik.solve_path(raw[:, 3], raw[:, 2], velocity_limits=True)
+        frames, iters = frames + len(st), iters + int(un.iterations.sum())
+        q_un = un.q
+    return _Timed(st, sol.q, q_un, int(sol.restarts.size), frames, iters)
 
 
 def retarget_improved(
@@ -231,39 +367,51 @@ def retarget_improved(
     oth = None if other is None else smoothing.lowpass(other, motion.fps, sm.cutoff_hz, sm.order)
     lengths = chain_lengths(spec, cfg.rescale.lengths)
     dt, tm = cfg.timing.dt, cfg.timing
-    if tm.time_scale < 1.0:
+    factor = parse_pace(tm.pace)
+    ik_cfg = cfg.ik.to_dict()
+    if not ik_cfg["velocity_limits"]:
         raise ConfigError(
-            f"timing.time_scale must be >= 1 (a slow-down factor), got {tm.time_scale}"
+            "ik.velocity_limits=false is no longer supported: the pace keeps the limits"
         )
-    ik = ArmIK(spec, cfg.ik.to_dict(), dt)
-    t0 = time.perf_counter()
-    ik_frames = ik_iters = 0
+    iks: dict[float, ArmIK] = {}
 
-    scale = float(tm.time_scale)
-    st = timing.time_grid(pts.shape[0], motion.fps, dt, scale)
-    human = _targets(pts, oth, motion, st, lengths)
-    probe_scale = None
-    slowdown = np.full(len(st), scale)  # per row: robot time / source time
-    if tm.auto_time_scale:
-        probe = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=False)
-        ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(probe.iterations.sum())
-        probe_scale = scale
-        rows, slowdown, scale = _playback(probe, st, motion, tm, spec)
-        if not np.array_equal(rows, st):
-            st, human = rows, _targets(pts, oth, motion, rows, lengths)
-    sol = ik.solve_path(human[:, 3], human[:, 2], velocity_limits=cfg.ik.velocity_limits)
-    ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(sol.iterations.sum())
-    q_unsmoothed = None
-    if cfg.quality.compare_unsmoothed:
-        human_raw = _targets(raw, other, motion, st, lengths)
-        un = ik.solve_path(human_raw[:, 3], human_raw[:, 2], velocity_limits=cfg.ik.velocity_limits)
-        ik_frames, ik_iters = ik_frames + len(st), ik_iters + int(un.iterations.sum())
-        q_unsmoothed = un.q
-    stats.update(ik_frames=ik_frames, ik_seconds=time.perf_counter() - t0, ik_iterations=ik_iters)
+    def ik_for(control_dt: float) -> ArmIK:
+        if control_dt not in iks:
+            iks[control_dt] = ArmIK(spec, ik_cfg, control_dt)
+        return iks[control_dt]
+
+    def targets(st: np.ndarray) -> np.ndarray:
+        return _targets(pts, oth, motion, st, lengths)
+
+    def raw_targets(st: np.ndarray) -> np.ndarray:
+        return _targets(raw, other, motion, st, lengths)
+
+    t0 = time.perf_counter()
+    unsmoothed = raw_targets if cfg.quality.compare_unsmoothed else None
+    if factor is None and tm.rule == "optimal":
+        timed = _time_optimal(ik_for, targets, unsmoothed, motion, tm, spec)
+    else:
+        timed = _fixed_or_rule(ik_for, targets, unsmoothed, motion, tm, spec, factor)
+    st, q_unsmoothed = timed.st, timed.q_unsmoothed
+    human = targets(st)
+    duration = (motion.num_frames - 1) / motion.fps
+    scale = _overall_slowdown(st, dt, duration)
+    slow = quality.slowdown_stats(st, dt, duration)
+    # the final guard: every row within the speed, acceleration and jerk limits themselves
+    q_guarded = retime.limit_filter(timed.q, dt, *_limits(spec, tm), spec.joint_limits)
+    guard_change = float(np.abs(q_guarded - timed.q).max()) if len(st) else 0.0
+    ik_frames, ik_iters = timed.ik_frames, timed.ik_iterations
+    ik_seconds = time.perf_counter() - t0 - timed.retime_seconds
+    stats.update(
+        ik_frames=ik_frames,
+        ik_seconds=ik_seconds,
+        ik_iterations=ik_iters,
+        retime_seconds=timed.retime_seconds,
+    )
 
     lo, hi = spec.joint_limits[:, 0], spec.joint_limits[:, 1]
-    raw_violation = float(np.maximum(sol.q - hi, lo - sol.q).clip(min=0).max())
-    qpos = np.clip(sol.q, lo, hi)  # ConfigurationLimit keeps q inside; this removes round-off
+    raw_violation = float(np.maximum(q_guarded - hi, lo - q_guarded).clip(min=0).max())
+    qpos = np.clip(q_guarded, lo, hi)  # the IK keeps q inside; this removes round-off
     sites = Kinematics(spec).sites(qpos)
     wrist_err = np.linalg.norm(sites[:, 2] - human[:, 3], axis=1)
     reach_tol = 1e-3
@@ -292,12 +440,15 @@ def retarget_improved(
         jump_rad=cfg.quality.jump_rad,
         extra={
             "mode": "improved",
+            "pace": tm.pace,
+            "timing_rule": tm.rule if factor is None else "fixed",
             "time_scale": scale,
-            "time_scale_probe": probe_scale,
-            "time_scale_range": [float(slowdown.min()), float(slowdown.max())],
+            "time_scale_range": [slow["min"], slow["max"]],
+            "slowdown": slow,
             "elbow_error_m": quality._stats(np.linalg.norm(sites[:, 1] - human[:, 2], axis=1)),
-            "ik_iterations_mean": float(sol.iterations.mean()),
-            "branch_restarts": int(sol.restarts.size),
+            "ik_iterations_per_frame": ik_iters / max(ik_frames, 1),
+            "branch_restarts": timed.restarts,
+            "limit_guard_change_rad": guard_change,
             "ik_limit_violation_before_clip_rad": raw_violation,
             "reach_tol_m": reach_tol,
             "lateral_from": "other shoulder" if other is not None else "thorax",

@@ -12,6 +12,15 @@ Definitions (``q`` (T, J) [rad] at ``dt`` [s] per row, finite differences betwee
 * ``peak_acc_rad_s2``: max ``|q[t+1] - 2 q[t] + q[t-1]| / dt^2`` per joint;
   ``acc_ratio`` against ``acceleration_limits`` when the robot description has them (the
   iiwa's are not published; then null).
+* ``max_acc_ratio``: the largest ``acc_ratio``; ``max_jerk_ratio``: the largest ``|Δ³q| /
+  dt^3`` over the robot's jerk limit where its description has them (else null).
+* ``rows_at_joint_limits``: rows where some joint moves at >= 98 % of its speed or
+  acceleration limit (where the limits, not the person, decide the motion: near a
+  singularity, or a person faster than the arm), and ``wrist_error_at_joint_limits_m`` the
+  wrist error on those rows (mean, p95, max).
+* ``slowdown`` (improved mode): the robot's time over the person's, overall and per stretch
+  of source time (:func:`slowdown_stats`); ``time_scale`` is its ``overall``,
+  ``time_scale_range`` its per-stretch ``[min, max]``.
 * ``jitter_rad_s3``: RMS over rows of the third difference ``|Δ³q| / dt^3`` per joint
   (jerk; high-frequency noise dominates it), and ``jitter_rms_rad_s3`` the RMS over joints.
 * ``amplitude_kept``: per joint, the RMS about the mean of ``q`` divided by that of the
@@ -43,6 +52,9 @@ from typing import Any
 import numpy as np
 
 from moim.robots import RobotSpec
+
+# A joint "runs at its limit" at this share of its speed or acceleration limit.
+LIMIT_SHARE = 0.98
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -106,8 +118,17 @@ def quality_report(
     acc = np.abs(np.diff(q, n=2, axis=0)) / dt**2 if q.shape[0] > 2 else np.zeros((1, q.shape[1]))
     jerk = np.diff(q, n=3, axis=0) / dt**3 if q.shape[0] > 3 else np.zeros((1, q.shape[1]))
     peak_v, peak_a = vel.max(axis=0), acc.max(axis=0)
-    acc_limits = getattr(spec, "acceleration_limits", None)
+    acc_limits = spec.acceleration_limits
     jitter = np.sqrt(np.mean(jerk**2, axis=0))
+    # rows where some joint runs at (>= LIMIT_SHARE of) its speed or acceleration limit
+    at_limit = np.zeros(q.shape[0], bool)
+    if q.shape[0] > 1:
+        fast = (vel / spec.velocity_limits >= LIMIT_SHARE).any(axis=1)
+        at_limit[1:] |= fast
+        at_limit[:-1] |= fast
+    if acc_limits is not None and q.shape[0] > 2:
+        hard = (acc / acc_limits >= LIMIT_SHARE).any(axis=1)
+        at_limit[1:-1] |= hard
 
     err = np.linalg.norm(np.asarray(driven) - np.asarray(target), axis=1)
     rep: dict[str, Any] = {
@@ -120,7 +141,13 @@ def quality_report(
         "speed_ratio": _list(peak_v / spec.velocity_limits, 4),
         "max_speed_ratio": round(float(np.max(peak_v / spec.velocity_limits)), 4),
         "peak_acc_rad_s2": _list(peak_a, 4),
-        "acc_ratio": None if acc_limits is None else _list(peak_a / np.asarray(acc_limits), 4),
+        "acc_ratio": None if acc_limits is None else _list(peak_a / acc_limits, 4),
+        "max_acc_ratio": None
+        if acc_limits is None
+        else round(float(np.max(peak_a / acc_limits)), 4),
+        "max_jerk_ratio": None
+        if spec.jerk_limits is None
+        else round(float(np.max(np.abs(jerk).max(axis=0) / spec.jerk_limits)), 4),
         "jitter_rad_s3": _list(jitter, 4),
         "jitter_rms_rad_s3": float(np.sqrt(np.mean(jitter**2))),
     }
@@ -145,6 +172,8 @@ def quality_report(
     rep["wrist_error_m"] = _stats(err)
     rep["converged_tol_m"] = float(converged_tol_m)
     rep["not_converged_rows"] = int((err > converged_tol_m).sum())
+    rep["rows_at_joint_limits"] = int(at_limit.sum())
+    rep["wrist_error_at_joint_limits_m"] = _stats(err[at_limit]) if at_limit.any() else None
     if reachable is not None:
         reachable = np.asarray(reachable, bool)
         rep["reachable_fraction"] = float(reachable.mean())
@@ -155,6 +184,42 @@ def quality_report(
     if extra:
         rep.update(extra)
     return rep
+
+
+# Length of the stretches of source time over which the slow-down is reported [s].
+STRETCH_S = 1.0
+
+
+def slowdown_stats(
+    source_time: np.ndarray, dt: float, duration: float, stretch_s: float = STRETCH_S
+) -> dict[str, Any]:
+    """How much slower than the person a reference plays [robot s / source s].
+
+    ``source_time`` (N,) [s] of the rows, one row per ``dt`` [s] of robot time, over a source
+    of ``duration`` [s]. ``overall``: the robot's duration over the source's. Per stretch of
+    ``stretch_s`` source seconds (the last one merged into the one before when shorter than
+    half of it): the robot time its rows take, over its length; ``per_stretch`` lists them,
+    ``min``, ``median`` and ``max`` summarise them.
+    """
+    st = np.asarray(source_time, np.float64)
+    if duration <= 0 or st.size < 2:
+        return {"overall": 1.0, "stretch_s": stretch_s, "per_stretch": [1.0], "min": 1.0,
+                "median": 1.0, "max": 1.0}  # fmt: skip
+    n = max(1, int(np.floor(duration / stretch_s + 1e-9)))
+    if duration - n * stretch_s >= 0.5 * stretch_s:
+        n += 1
+    edges = np.minimum(np.arange(n + 1) * stretch_s, duration)
+    edges[-1] = duration
+    idx = np.clip(np.searchsorted(edges, st, side="right") - 1, 0, n - 1)
+    per = np.bincount(idx, minlength=n) * dt / np.diff(edges)
+    return {
+        "overall": float((st.size - 1) * dt / duration),
+        "stretch_s": stretch_s,
+        "per_stretch": _list(per, 3),
+        "min": float(per.min()),
+        "median": float(np.median(per)),
+        "max": float(per.max()),
+    }
 
 
 def _local_range(span: list[float] | None) -> str:
@@ -173,12 +238,19 @@ def format_report(rep: dict[str, Any]) -> str:
     w, c = rep["wrist_error_m"], rep["segment_cosine"]
     lines = [
         f"rows {rep['rows']}  dt {rep['dt_s']:.4g} s  duration {rep['duration_s']:.3f} s"
-        + (f"  time scale {rep['time_scale']:.3g}" if "time_scale" in rep else "")
+        + (
+            f"  pace {rep['pace']}: {rep['time_scale']:.3g}x slower than the person"
+            if "pace" in rep
+            else f"  time scale {rep['time_scale']:.3g}"
+            if "time_scale" in rep
+            else ""
+        )
         + _local_range(rep.get("time_scale_range")),
         f"joint-limit violation max {rep['max_limit_violation_rad']:.3g} rad "
         f"({rep['rows_outside_limits']} rows)",
         f"peak speed / limit   {' '.join(f'{r:.2f}' for r in rep['speed_ratio'])}  (max {rep['max_speed_ratio']:.2f})",
-        f"peak acc [rad/s^2]   {' '.join(f'{a:.3g}' for a in rep['peak_acc_rad_s2'])}",
+        f"peak acc [rad/s^2]   {' '.join(f'{a:.3g}' for a in rep['peak_acc_rad_s2'])}"
+        + (f"  (max {rep['max_acc_ratio']:.2f} of the limit)" if rep.get("max_acc_ratio") else ""),
         f"jitter (RMS jerk)    {rep['jitter_rms_rad_s3']:.4g} rad/s^3",
         f"amplitude kept       {f(rep.get('amplitude_kept_mean'))} (vs unsmoothed IK)",
         f"segment cosine       upper arm {c['upper_arm']['mean']:.4f} (min {c['upper_arm']['min']:.3f})"
@@ -191,6 +263,12 @@ def format_report(rep: dict[str, Any]) -> str:
         lines.append(
             f"reachable rows       {100 * rep['reachable_fraction']:.1f} %  wrist error there: "
             f"mean {f(r['mean'])}  p95 {f(r['p95'])}  max {f(r['max'])}"
+        )
+    if rep.get("rows_at_joint_limits"):
+        a = rep["wrist_error_at_joint_limits_m"]
+        lines.append(
+            f"at joint limits      {rep['rows_at_joint_limits']} rows (speed or acceleration):"
+            f" wrist error there mean {f(a['mean'])}  max {f(a['max'])} m"
         )
     flips = (
         f"elbow flips {rep['elbow_flips']}  jumps {rep['jumps']}  "

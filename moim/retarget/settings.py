@@ -92,22 +92,41 @@ def improved_config() -> ConfigDict:
     c.timing = ConfigDict(
         {
             "dt": 0.02,  # control period of the output rows [s]
-            # Slow-down factor >= 1 applied to the source's time (2 = half speed).
-            "time_scale": 1.0,
-            # If true, raise time_scale (never lower it) until the unconstrained IK's joint
-            # speeds fit the robot's velocity limits (peak over the clip, times margin).
-            "auto_time_scale": True,
+            # How fast the robot plays the person's motion (:func:`parse_pace`):
+            # "fastest": each stretch as fast as the joints' speed and acceleration limits
+            #   allow along the IK's path, never faster than the person (``rule``);
+            # "realtime": the person's clock, the joints follow as closely as their limits
+            #   let them (the errors are what the limits leave);
+            # "x2.5": a fixed slow-down factor (>= 1), likewise limited.
+            "pace": "fastest",
+            # The "fastest" pace's rule: "optimal" = time-optimal retiming of the IK's path
+            # (toppra, moim.retarget.retime); "uniform" = the whole clip at the one slow-down its
+            # fastest rows ask of an unconstrained IK pass (speed_percentile, max_time_scale);
+            # "local" = that slow-down per stretch, eased over local_window_s.
+            "rule": "optimal",
+            # "optimal": the most any stretch slows down. The IK's path may ask no joint for
+            # more than this times its speed limit (per second of the person's motion); near
+            # a singularity, where following the person needs more, the arm falls behind for
+            # a while (a bounded wrist error, reported) instead of the clip slowing down.
+            "max_local_slowdown": 16.0,
+            # "optimal": the time-optimal timing keeps the IK's path exactly; playing faster
+            # (the limits times 1.25, 1.5, 2) leaves the arm a little behind the path where
+            # the limits bind. The fastest of those whose lag (wrist distance from the path,
+            # the limits kept) stays within this mean [m] and 2.5 x it at the 95th
+            # percentile is taken. 0: the path exactly.
+            "lag_budget_m": 0.01,
+            # Keep the robot's acceleration (and jerk) limits too, where its robot.json has
+            # them; false: speed limits only (the IK's path kept row for row where it is
+            # within them, e.g. to study the IK on its own).
+            "limit_acceleration": True,
+            # Joint speed and acceleration limits are divided by this while timing (a margin
+            # for the interpolation between rows); the final rows keep the limits themselves.
             "speed_margin": 1.05,
-            # Percentile of the per-joint speeds used (100 = peak; lower leaves the fastest
-            # rows to the IK's velocity limit, i.e. to lag).
+            # "uniform": percentile of the per-joint speeds used (100 = peak; lower leaves the
+            # fastest rows to the IK's velocity limit, i.e. to lag).
             "speed_percentile": 100.0,
-            "max_time_scale": 50.0,
-            # If true (with auto_time_scale), slow down only where the joints need it: each
-            # stretch of the clip plays at the slow-down its own joint speeds ask for, eased
-            # in and out over local_window_s of source time on either side; false: the whole
-            # clip at the one factor of its fastest rows (speed_percentile applies to that).
-            "local_time_scale": False,
-            "local_window_s": 0.25,
+            "max_time_scale": 50.0,  # "uniform", "local": the largest slow-down
+            "local_window_s": 0.25,  # "local": easing window [s of source time]
         }
     )
     c.ik = ConfigDict(
@@ -159,6 +178,31 @@ def default_config(mode: str = "improved") -> ConfigDict:
 # loads the motion); each error names the setting (dotted key) and the allowed range.
 
 IK_START = ("previous", "zero")
+TIMING_RULES = ("optimal", "uniform", "local")
+PACES = ("fastest", "realtime", "xF (a slow-down factor F >= 1, e.g. x2.5)")
+
+
+def parse_pace(text: object) -> float | None:
+    """``timing.pace`` -> None for "fastest", else the fixed slow-down factor: 1 for
+    "realtime", F for "xF" (F >= 1, finite). Anything else is a ``ValueError`` naming the
+    valid values."""
+    import math
+
+    if text == "fastest":
+        return None
+    if text == "realtime":
+        return 1.0
+    if isinstance(text, str) and text[:1] in ("x", "X"):
+        try:
+            factor = float(text[1:])
+        except ValueError:
+            factor = math.nan
+        if math.isfinite(factor) and factor >= 1.0:
+            return factor
+        raise ValueError(f"{text!r}: the factor after 'x' must be a number >= 1 (x1 = realtime)")
+    raise ValueError(f"{text!r} is not a pace; valid: {', '.join(PACES)}")
+
+
 FRAME_TYPES = ("body", "site")
 ARM_JOINTS = 7  # the retargeting IK seeds and site roles are those of a 7-joint arm
 
@@ -330,20 +374,26 @@ def validate(cfg: ConfigDict) -> None:
     else:
         _need(cfg, "smoothing.cutoff_hz", _is_number, "a number (<= 0: off)")
         _int_at_least(cfg, 1, "smoothing.order")
+        try:
+            parse_pace(cfg.timing.pace)
+        except ValueError as e:
+            raise ConfigError(f"retarget setting timing.pace: {e}") from None
+        _choice(cfg, "timing.rule", TIMING_RULES)
+        _choice(cfg, "timing.limit_acceleration", (True, False))
         _need(
             cfg,
-            "timing.time_scale",
+            "timing.max_local_slowdown",
             lambda v: _is_number(v) and v >= 1,
             "a number >= 1 (a slow-down factor)",
         )
         _need(
             cfg,
             "timing.max_time_scale",
-            lambda v: _is_number(v) and v >= cfg.timing.time_scale,
-            f"a number >= timing.time_scale ({cfg.timing.time_scale})",
+            lambda v: _is_number(v) and v >= 1,
+            "a number >= 1 (a slow-down factor)",
         )
         _positive(cfg, "timing.speed_margin")
-        _non_negative(cfg, "timing.local_window_s")
+        _non_negative(cfg, "timing.local_window_s", "timing.lag_budget_m")
         _need(
             cfg,
             "timing.speed_percentile",

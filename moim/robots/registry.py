@@ -34,6 +34,8 @@ class RobotSpec:
     ghost_prefix: str
     link_lengths: dict[str, float]  # base_to_shoulder, upper_arm, forearm, wrist_to_flange
     study: dict[str, Any] = field(default_factory=dict)
+    acceleration_limits: np.ndarray | None = None  # (J,) [rad/s^2], None: not in robot.json
+    jerk_limits: np.ndarray | None = None  # (J,) [rad/s^3], None: not in robot.json
 
     @property
     def num_joints(self) -> int:
@@ -84,6 +86,13 @@ def _load_spec(path: Path) -> RobotSpec:
     for key in ("velocity_limits_deg_s", "torque_limits_nm", "actuators"):
         if len(raw[key]) != j:
             raise InputError(path, f"{key} has {len(raw[key])} entries for {j} joints")
+    optional = {}
+    for key in ("acceleration_limits_rad_s2", "jerk_limits_rad_s3"):
+        if key in raw:
+            v = np.asarray(raw[key], float)
+            if v.shape != (j,) or not (np.isfinite(v) & (v > 0)).all():
+                raise InputError(path, f"{key} must be {j} numbers > 0, got {raw[key]!r}")
+            optional[key] = v
     missing_roles = [r for r in SITE_ROLES if r not in raw["sites"]]
     if missing_roles:
         raise InputError(path, f"sites lacks roles {missing_roles}")
@@ -109,6 +118,8 @@ def _load_spec(path: Path) -> RobotSpec:
         ghost_prefix=raw.get("ghost_prefix", "ghost_"),
         link_lengths={k: float(v) for k, v in raw["link_lengths_m"].items()},
         study=raw.get("study", {}),
+        acceleration_limits=optional.get("acceleration_limits_rad_s2"),
+        jerk_limits=optional.get("jerk_limits_rad_s3"),
     )
 
 
