@@ -4,6 +4,7 @@
     python benchmarks/generalisation.py references {eight,three,fourteen,unseen} [--dir ...]
     python benchmarks/generalisation.py evaluate --run RUN [--study-run RUN]
         [--train-set {eight,three,fourteen}] [--out DIR]
+    python benchmarks/generalisation.py table out/generalisation/unseen/metrics.json
 
 ``prepare`` retargets (improved mode) every motion of :mod:`moim.eval.protocol` from the
 bundled samples: training = the study's video sample + DeepMimic dance_a + dance_b (the set
@@ -18,7 +19,9 @@ line (made when missing), for ``moim train --reference``.
 ``evaluate`` runs ``python -m moim.eval`` of RUN on its training set's and the unseen motions,
 with the PD-replay baseline and, with ``--study-run``, the policy trained with the study's
 configuration (references resampled to each policy's control period), and prints a Markdown
-table per source beside the study's Table 5.2.
+table per source beside the study's Table 5.2, and one of the robot against the person
+(slow-down, tracking beside PD replay, wrist and elbow to the person); ``table`` prints that
+one for an evaluation's ``metrics.json``.
 """
 
 from __future__ import annotations
@@ -66,6 +69,37 @@ def table(metrics: dict, names: list[str], controllers: list[str]) -> str:
     return "\n".join(rows)
 
 
+def person_table(metrics: dict, names: list[str] | None = None) -> str:
+    """Per motion: the slow-down, the policy's tracking beside PD replay's, and the robot
+    against the person (the ``person`` blocks of ``python -m moim.eval``'s metrics.json)."""
+    pol, pd = metrics["controllers"]["policy"], metrics["controllers"].get("pd_replay")
+    names = names or list(pol["per_reference"])
+    rows = [
+        "| motion | slow-down | policy ee [cm] | PD replay ee [cm] | x lower | worst frame [cm] "
+        "| jitter ratio | robot-person wrist mean / p95 [cm] | reference-person wrist [cm] "
+        "| robot-person elbow [cm] | cos upper arm / forearm |",
+        "|---|" + "---|" * 10,
+    ]
+    for n in [*names, "overall"]:
+        p = pol["overall"] if n == "overall" else pol["per_reference"][n]
+        r = None if pd is None else (pd["overall"] if n == "overall" else pd["per_reference"][n])
+        h = p.get("person")
+        if h is None:
+            continue
+        base = "-" if r is None else f"{100 * r['delta_end_eff_m']:.2f}"
+        ratio = "-" if r is None else f"{r['delta_end_eff_m'] / p['delta_end_eff_m']:.1f}"
+        jitter = "-" if p["jitter_ratio"] is None else f"{p['jitter_ratio']:.2f}"
+        rows.append(
+            f"| {n} | {h['slowdown']['overall']:.2f} | {100 * p['delta_end_eff_m']:.2f} | {base} "
+            f"| {ratio} | {100 * p['max_ee_error_m']:.2f} | {jitter} "
+            f"| {100 * h['wrist_error_m']['mean']:.2f} / {100 * h['wrist_error_m']['p95']:.2f} "
+            f"| {100 * h['reference_wrist_error_m']['mean']:.2f} "
+            f"| {100 * h['elbow_error_m']['mean']:.2f} "
+            f"| {h['upper_arm_cos']['mean']:.3f} / {h['forearm_cos']['mean']:.3f} |"
+        )
+    return "\n".join(rows)
+
+
 def evaluate(args: argparse.Namespace) -> None:
     splits = (("train", list(TRAIN_SETS[args.train_set])), ("unseen", list(UNSEEN)))
     refs = prepare(args.dir, [n for _, names in splits for n in names])
@@ -90,7 +124,7 @@ def evaluate(args: argparse.Namespace) -> None:
         controllers = [
             c for c in ("policy", "pd_replay", "study_run") if c in metrics["controllers"]
         ]
-        results[split] = table(metrics, names, controllers)
+        results[split] = table(metrics, names, controllers) + "\n\n" + person_table(metrics, names)
     study = ", ".join(
         f"{k}: " + " / ".join(f"{100 * v:.1f}" for v in vals) + " cm"
         for k, vals in STUDY_TABLE.items()
@@ -123,7 +157,12 @@ def main() -> int:
     e.add_argument("--dir", type=Path, default=ROOT / "out" / "generalisation" / "refs")
     e.add_argument("--out", type=Path, default=ROOT / "out" / "generalisation")
     e.add_argument("--video", action="store_true", help="also render videos (slow on CPU)")
+    t = sub.add_parser("table", help="the robot-vs-person table of an evaluation's metrics.json")
+    t.add_argument("metrics", type=Path)
     args = ap.parse_args()
+    if args.cmd == "table":
+        print(person_table(json.loads(args.metrics.read_text())))
+        return 0
     if args.cmd == "prepare":
         for name, path in prepare(args.dir).items():
             print(f"{name}: {path}")

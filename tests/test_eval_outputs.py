@@ -365,3 +365,37 @@ def test_generalisation_references_prints_a_sets_files(tmp_path):
     assert made == protocol.SAMPLE_REFERENCE.read_bytes()
     kept = (tmp_path / "deepmimic_dance_a.npz").read_bytes()
     assert kept == made  # the copy there, not a retargeted dance
+
+
+def test_eval_reports_the_robot_against_the_person(tmp_path, monkeypatch, capsys):
+    """On a reference that stores the person: a perfect replay is exactly as far from the
+    person as the reference itself; a late robot is farther, and the summary says both."""
+    from moim.motion.reference import ReferenceMotion
+
+    path = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
+    ref = ReferenceMotion.load(path)
+    q = ref.qpos[:200]
+    late = np.concatenate([q[:1].repeat(10, axis=0), q[:-10]])  # 0.2 s late
+    files = {}
+    for name, qs in (("policy", late), ("pd_replay", q)):
+        files[name] = kinematic_rollout(ref, qs, meta={"reference_name": path.stem}).save(
+            tmp_path / f"{name}.npz"
+        )
+    out = tmp_path / "out"
+    argv = ["--reference", str(path), "--out", str(out), "--no-video"]
+    for name, f in files.items():
+        argv += ["--rollout", f"{name}={f}"]
+    assert _main(argv, monkeypatch) == 0
+    stdout = capsys.readouterr().out
+    report = json.loads((out / "metrics.json").read_text())
+    exact = report["controllers"]["pd_replay"]["per_reference"][path.stem]["person"]
+    wrist = np.linalg.norm(ref.site_pos[:200, 2] - ref.human_points[:200, 3], axis=1)
+    assert exact["wrist_error_m"]["mean"] == pytest.approx(wrist.mean(), abs=1e-9)
+    assert exact["reference_wrist_error_m"]["mean"] == pytest.approx(wrist.mean(), abs=1e-9)
+    slow = (199 * ref.dt) / (ref.source_time[199] - ref.source_time[0])
+    assert exact["slowdown"]["overall"] == pytest.approx(slow, rel=1e-6)
+    mine = report["controllers"]["policy"]["overall"]["person"]
+    assert mine["wrist_error_m"]["mean"] > exact["wrist_error_m"]["mean"] + 0.005
+    assert mine["lag_s"] == pytest.approx(0.2, abs=0.03)
+    assert "Against the person: the policy keeps its wrist" in stdout
+    assert "person.wrist_error_m" in report["definitions"]

@@ -421,3 +421,23 @@ def test_shipped_sample_reference_is_what_moim_retarget_makes():
     fresh = retarget(load_motion(SAMPLE_H36M), mode="improved")
     assert fresh.num_frames == shipped.num_frames and fresh.dt == shipped.dt
     np.testing.assert_allclose(fresh.qpos, shipped.qpos, atol=1e-6)
+
+
+def test_mounting_turns_the_targets_in_the_robot_frame(spec):
+    """mounting.rotation_deg = [0, 0, 40]: the robot base turned 40 deg about joint 1's axis,
+    so every target turns -40 deg about it and joint 1 follows; the default is the identity."""
+    from scipy.spatial.transform import Rotation
+
+    fps = 50.0
+    motion = _synthetic_motion(spec, _smooth_q(spec, 60, fps), fps)
+    base = {**FAST, "smoothing.cutoff_hz": 0.0, "timing.pace": "realtime", "timing.dt": 1 / fps}
+    plain = retarget(motion, "improved", overrides=base)
+    turned = retarget(motion, "improved", overrides={**base, "mounting.rotation_deg": [0, 0, 40]})
+    back = Rotation.from_euler("z", -40, degrees=True).apply(plain.human_points.reshape(-1, 3))
+    np.testing.assert_allclose(turned.human_points.reshape(-1, 3), back, atol=1e-9)
+    assert plain.quality["mounting_rotation_deg"] == [0.0, 0.0, 0.0]
+    assert turned.quality["mounting_rotation_deg"] == [0.0, 0.0, 40.0]
+    shift = turned.qpos[:, 0] - plain.qpos[:, 0] + np.radians(40)
+    assert np.abs(shift).max() < 1e-2 and np.median(np.abs(shift)) < 1e-3
+    with pytest.raises(ConfigError, match="mounting.rotation_deg must be three numbers"):
+        retarget(motion, "improved", overrides={"mounting.rotation_deg": [0, 90]})

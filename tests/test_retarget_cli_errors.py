@@ -173,3 +173,35 @@ def test_valid_run_still_writes(tmp_path, clip, capsys):
     rc, err = _retarget(capsys, clip, "-o", out, "--fps", "25", *FAST)
     assert rc == 0, err
     assert out.is_file() and os.path.getsize(out) > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--pace", "x0.5"], "timing.pace: 'x0.5': the factor after 'x' must be a number >= 1"),
+        (["--pace", "slow"], "'slow' is not a pace; valid: fastest, realtime, xF"),
+        (["--pace", "fastest", "--mode", "faithful"], "--pace applies to --mode improved"),
+        (["--pace", "x2", "--set", "timing.pace=x3"], "give the pace once"),
+    ],
+)
+def test_bad_pace_is_one_line_and_nothing_written(tmp_path, clip, capsys, argv, words):
+    out = tmp_path / "ref.npz"
+    rc, err = _retarget(capsys, clip, "-o", out, *argv)
+    assert rc == 2 and words in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_pace_option_sets_the_clock(tmp_path, clip, capsys):
+    """--pace realtime plays the person's clock, --pace x2.5 2.5x slower, row for row."""
+    for pace, factor in (("realtime", 1.0), ("x2.5", 2.5)):
+        out = tmp_path / f"{pace}.npz"
+        rc, err = _retarget(capsys, clip, "-o", out, "--pace", pace, *FAST)
+        assert rc == 0, err
+        from moim.motion.reference import ReferenceMotion
+
+        ref = ReferenceMotion.load(out)
+        np.testing.assert_allclose(np.diff(ref.source_time), ref.dt / factor, atol=1e-9)
+        assert ref.quality["pace"] == pace and ref.quality["timing_rule"] == "fixed"
+        assert (
+            ref.quality["max_speed_ratio"] <= 1 + 1e-9 and ref.quality["max_acc_ratio"] <= 1 + 1e-9
+        )

@@ -20,6 +20,11 @@ base moves with the thorax). The frame is a proper rotation: a left arm is not m
 
 Then the chain is rescaled to the robot: shoulder target (0, 0, base_to_shoulder), elbow =
 shoulder + upper_arm * unit(upper arm), wrist = elbow + forearm * unit(forearm).
+
+The robot's mounting (setting ``mounting.rotation_deg``, :func:`mounting_matrix`) turns the
+robot base in that body frame: the default [0, 0, 0] is the frame above; another mounting
+moves the iiwa's shoulder singularity (upper arm along joint 1's axis) and the edges of its
+joint ranges to other arm directions.
 """
 
 from __future__ import annotations
@@ -57,18 +62,32 @@ def body_rotations(points: np.ndarray, other_shoulder: np.ndarray | None, arm: s
     return np.stack([x, y, z], axis=1)
 
 
+def mounting_matrix(rotation_deg) -> np.ndarray:
+    """(3, 3) orientation of the robot base in the body frame: intrinsic x-y-z Euler angles
+    ``rotation_deg`` (3,) [deg]; columns are the robot's axes in body coordinates."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler(
+        "XYZ", np.asarray(rotation_deg, np.float64), degrees=True
+    ).as_matrix()
+
+
 def to_robot_frame(
     points: np.ndarray,
     other_shoulder: np.ndarray | None,
     arm: str,
     lengths: tuple[float, float, float],
+    mounting: np.ndarray | None = None,
 ) -> np.ndarray:
     """(T, 4, 3) human chain [m] (world) -> (T, 4, 3) rescaled chain in the robot base frame.
 
-    ``lengths`` = (base_to_shoulder, upper_arm, forearm) [m]. Returns [base (origin),
-    shoulder target, elbow target, wrist target].
+    ``lengths`` = (base_to_shoulder, upper_arm, forearm) [m]; ``mounting`` (3, 3) the robot
+    base's orientation in the body frame (:func:`mounting_matrix`; None: the identity).
+    Returns [base (origin), shoulder target, elbow target, wrist target].
     """
     rot = body_rotations(points, other_shoulder, arm)
+    if mounting is not None:
+        rot = np.einsum("ji,tjk->tik", mounting, rot)  # body -> robot base: mounting^T
     local = np.einsum("tij,tkj->tki", rot, points - points[:, :1])
     out = np.zeros_like(local)
     out[:, 1] = np.array([0.0, 0.0, lengths[0]])

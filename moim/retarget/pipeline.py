@@ -24,7 +24,7 @@ from moim.motion.human import HumanMotion
 from moim.motion.reference import ReferenceMotion
 from moim.retarget import densify, quality, retime, smoothing, timing
 from moim.retarget.base_matching import base_match
-from moim.retarget.body_frame import to_robot_frame
+from moim.retarget.body_frame import mounting_matrix, to_robot_frame
 from moim.retarget.ik_faithful import PointIK, solve_point_path
 from moim.retarget.ik_improved import ArmIK, PathSolution, reachable_frames
 from moim.retarget.rescale import chain_lengths, rescale_chain
@@ -176,11 +176,13 @@ def _targets(
     motion: HumanMotion,
     st: np.ndarray,
     lengths: tuple[float, float, float],
+    mounting: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Robot-frame human chain (N, 4, 3) [m] at the source times ``st`` (N,) [s] of the rows."""
+    """Robot-frame human chain (N, 4, 3) [m] at the source times ``st`` (N,) [s] of the rows
+    (``mounting``: the robot base's orientation in the body frame, None: the identity)."""
     p = timing.resample(points, motion.fps, st)
     o = None if other is None else timing.resample(other, motion.fps, st)
-    return to_robot_frame(p, o, motion.arm, lengths)
+    return to_robot_frame(p, o, motion.arm, lengths, mounting)
 
 
 def _playback(
@@ -380,11 +382,14 @@ def retarget_improved(
             iks[control_dt] = ArmIK(spec, ik_cfg, control_dt)
         return iks[control_dt]
 
+    rotation = [float(v) for v in cfg.mounting.rotation_deg]
+    mount = None if not any(rotation) else mounting_matrix(rotation)
+
     def targets(st: np.ndarray) -> np.ndarray:
-        return _targets(pts, oth, motion, st, lengths)
+        return _targets(pts, oth, motion, st, lengths, mount)
 
     def raw_targets(st: np.ndarray) -> np.ndarray:
-        return _targets(raw, other, motion, st, lengths)
+        return _targets(raw, other, motion, st, lengths, mount)
 
     t0 = time.perf_counter()
     unsmoothed = raw_targets if cfg.quality.compare_unsmoothed else None
@@ -452,6 +457,7 @@ def retarget_improved(
             "ik_limit_violation_before_clip_rad": raw_violation,
             "reach_tol_m": reach_tol,
             "lateral_from": "other shoulder" if other is not None else "thorax",
+            "mounting_rotation_deg": rotation,
             "gap_frames_filled": filled,
         },
     )

@@ -21,6 +21,8 @@ Definitions (``q`` (T, J) [rad] at ``dt`` [s] per row, finite differences betwee
 * ``slowdown`` (improved mode): the robot's time over the person's, overall and per stretch
   of source time (:func:`slowdown_stats`); ``time_scale`` is its ``overall``,
   ``time_scale_range`` its per-stretch ``[min, max]``.
+* ``mounting_rotation_deg`` (improved mode): the robot base's orientation in the person's
+  body frame the reference was made with (setting ``mounting.rotation_deg``).
 * ``jitter_rad_s3``: RMS over rows of the third difference ``|Δ³q| / dt^3`` per joint
   (jerk; high-frequency noise dominates it), and ``jitter_rms_rad_s3`` the RMS over joints.
 * ``amplitude_kept``: per joint, the RMS about the mean of ``q`` divided by that of the

@@ -86,6 +86,11 @@ def improved_config() -> ConfigDict:
     c = _common()
     c.mode = "improved"
     c.rescale = ConfigDict({"lengths": "model"})
+    # The robot base's orientation in the person's body frame (moim.retarget.body_frame):
+    # intrinsic x-y-z Euler angles [deg]. [0, 0, 0]: joint 1's axis along the person's
+    # thorax -> shoulder direction and the robot's x axis forward, so a hanging arm is
+    # horizontal for the robot and an arm raised sideways its straight-up (singular) pose.
+    c.mounting = ConfigDict({"rotation_deg": [0.0, 0.0, 0.0]})
     # Zero-phase Butterworth low-pass on the human points before anything else
     # (cutoff_hz <= 0 or >= Nyquist: off).
     c.smoothing = ConfigDict({"cutoff_hz": 6.0, "order": 4})
@@ -373,6 +378,12 @@ def validate(cfg: ConfigDict) -> None:
             ) from None
     else:
         _need(cfg, "smoothing.cutoff_hz", _is_number, "a number (<= 0: off)")
+        _need(
+            cfg,
+            "mounting.rotation_deg",
+            lambda v: isinstance(v, (list, tuple)) and len(v) == 3 and all(map(_is_number, v)),
+            "three numbers [deg] (x-y-z Euler angles)",
+        )
         _int_at_least(cfg, 1, "smoothing.order")
         try:
             parse_pace(cfg.timing.pace)
