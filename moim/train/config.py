@@ -124,7 +124,7 @@ def default_config(
                 # from a host callback inside the training step, and XLA's persistent cache
                 # keeps no program with one: with 0 the step compiles once and is then reused
                 # by every later segment, resume and run (on the GPU ~30 s a segment; see
-                # BENCHMARKS.md, Compile time), so the GPU default reports at evaluations
+                # BENCHMARKS.md, Training on a GPU), so the GPU default reports at evaluations
                 "log_every": 50_000 if backend == "cpu" else 0,
                 # evaluations (metrics.jsonl lines) per segment
                 "evals_per_segment": 1 if backend == "cpu" else 5,
