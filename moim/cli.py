@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "train": "moim.train.cli",
     "eval": "moim.eval.cli",
     "run": "moim.pipeline",
+    "view": "moim.viewer.cli",
 }
 
 

@@ -19,6 +19,7 @@ from moim.io import check_array, check_format, read_npz, require, save_npz
 
 FORMAT = "moim.rollout"
 VERSION = 1
+FOLLOW_TOLERANCE_RAD = 0.05  # follow_error beyond this: the rollout followed another motion
 _ARRAYS = (
     "qpos",
     "qvel",
@@ -110,3 +111,43 @@ class Rollout:
             return cls(dt=float(require(path, data, "dt")), reward_terms=terms, meta=meta, **kw)
         except InputError as e:  # shape checks of __post_init__: name this file
             raise InputError(path, e.problem) from None
+
+
+def reference_times(rollout: Rollout, ref) -> np.ndarray:
+    """Time [s] (T,) on ``ref``'s own clock (row ``i`` at ``i * ref.dt``) of each rollout row.
+
+    Row ``t`` shows reference frame ``meta["frames"][0] + t`` at the rollout's dt (the env's
+    rollouts record it); otherwise the first row is located in ``ref`` (a
+    :class:`moim.motion.reference.ReferenceMotion`) near ``meta["start_frame"]`` (the scored
+    frame may be one or two later), by the joint angles.
+    """
+    t_ref = np.arange(ref.num_frames) * ref.dt
+    frames = rollout.meta.get("frames")
+    if frames:
+        t0 = float(frames[0]) * rollout.dt
+    else:
+        start = float(rollout.meta.get("start_frame", 0)) * rollout.dt
+
+        def q_at(t: float) -> np.ndarray:
+            return np.array([np.interp(t, t_ref, col) for col in ref.qpos.T])
+
+        nj = rollout.ref_qpos.shape[1]
+        t0 = min(
+            (start + k * rollout.dt for k in range(3)),
+            key=lambda t: float(np.abs(q_at(t)[:nj] - rollout.ref_qpos[0]).sum()),
+        )
+    return t0 + np.arange(rollout.num_steps) * rollout.dt
+
+
+def follow_error(rollout: Rollout, ref) -> float:
+    """Mean |q| difference [rad] between the rollout's ``ref_qpos`` and ``ref``'s joint angles
+    at the rows' times (:func:`reference_times`, linear between rows): ~0 for the reference
+    the rollout followed (up to a resampling's rounding), large for another motion; inf when
+    ``ref`` has fewer joints."""
+    nj = rollout.ref_qpos.shape[1]
+    if ref.qpos.shape[1] < nj:
+        return float("inf")
+    t = reference_times(rollout, ref)
+    t_ref = np.arange(ref.num_frames) * ref.dt
+    q = np.stack([np.interp(t, t_ref, col) for col in ref.qpos[:, :nj].T], axis=1)
+    return float(np.abs(q - rollout.ref_qpos).mean())
