@@ -7,6 +7,9 @@ STAMP := $(VENV)/.moim-installed
 OUT ?= out/sample
 # Debian packages for offscreen rendering (MUJOCO_GL=egl) of evaluation videos.
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri
+# Headless Chromium for the tests of report.html (they skip without it; opening a report
+# needs any browser, not this one).
+BROWSER_PACKAGES := chromium
 
 .PHONY: help setup system-packages demo retarget train eval test test-fast lint assets-check bench generalisation ablations clean
 
@@ -38,7 +41,8 @@ $(STAMP): pyproject.toml requirements.lock
 
 setup: $(STAMP) system-packages
 
-# Rendering needs EGL + Mesa; install them when we can (root with apt), else say how.
+# Rendering needs EGL + Mesa, the report tests a Chromium; install them when we can (root with
+# apt), else say how.
 system-packages:
 	@if $(BIN)/python -c "import ctypes.util,sys; sys.exit(0 if ctypes.util.find_library('EGL') else 1)"; then \
 	    true; \
@@ -47,6 +51,14 @@ system-packages:
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(APT_PACKAGES) >/dev/null; \
 	else \
 	    echo "note: videos need EGL; install: sudo apt-get install $(APT_PACKAGES)"; \
+	fi
+	@if command -v chromium >/dev/null || command -v chromium-browser >/dev/null; then \
+	    true; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing $(BROWSER_PACKAGES) for the report tests (headless)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(BROWSER_PACKAGES) >/dev/null; \
+	else \
+	    echo "note: the report tests need Chromium (they skip without it); install: sudo apt-get install $(BROWSER_PACKAGES)"; \
 	fi
 
 demo: setup

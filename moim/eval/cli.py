@@ -8,7 +8,9 @@ trained with the study-faithful configuration), and writes to ``--out``:
   the definitions, and whether the policy beats each baseline;
 - ``rollouts/<controller>/<reference>.npz``: the rollouts (``moim.rollout`` files);
 - ``plots/``: learning curve, deviation curves, joint and link differences, 3D ee path;
-- ``videos/<reference>.mp4``: the robot in colour with the reference as a ghost.
+- ``videos/<reference>.mp4``: the robot in colour with the reference as a ghost;
+- ``report.html``: all of it on one page a person opens, with a 3D replay of each rollout
+  beside its reference and the person (:mod:`moim.eval.report_page`; ``moim view`` serves it).
 
 ``--rollout CONTROLLER=FILE.npz`` (repeatable) evaluates saved rollouts instead of running.
 Everything is checked before anything is written; files are written atomically.
@@ -83,6 +85,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=True,
         help="render an MP4 per reference of the policy (default: on)",
+    )
+    p.add_argument(
+        "--html",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="write report.html: verdict, tables, plots and a 3D replay (default: on)",
     )
     p.add_argument(
         "--source-video",
@@ -397,7 +405,7 @@ def make_videos(args, rollouts: dict, refs: dict, out: Path, spec) -> dict[str, 
     return {"status": "written", "videos": done}
 
 
-EVAL_OUTPUTS = ("metrics.json", "plots", "videos", "rollouts")  # what an evaluation writes
+EVAL_OUTPUTS = ("metrics.json", "plots", "videos", "rollouts", "report.html")  # what eval writes
 
 
 def clear_earlier_evaluation(out: Path, keep: tuple[str, ...] = ()) -> None:
@@ -467,36 +475,21 @@ def check_source_video(path: Path) -> None:
 
 
 def source_times(rollout, ref):
-    """Source-motion time [s] (T,) shown by each rollout row.
-
-    Row ``t`` shows reference frame ``meta["frames"][0] + t`` at the rollout's dt (the env's
-    rollouts record it); otherwise the first row is located in ``ref`` near
-    ``meta["start_frame"]`` (the scored frame may be one or two later).
-    """
+    """Source-motion time [s] (T,) shown by each rollout row (see
+    :func:`moim.motion.rollout.reference_times` for how rows are placed on the reference)."""
     import numpy as np
 
+    from moim.motion.rollout import reference_times
+
     t_ref = np.arange(ref.num_frames) * ref.dt
-    frames = rollout.meta.get("frames")
-    if frames:
-        t0 = float(frames[0]) * rollout.dt
-    else:
-        start = float(rollout.meta.get("start_frame", 0)) * rollout.dt
-
-        def q_at(t: float) -> np.ndarray:
-            return np.array([np.interp(t, t_ref, col) for col in ref.qpos.T])
-
-        t0 = min(
-            (start + k * rollout.dt for k in range(3)),
-            key=lambda t: float(np.abs(q_at(t) - rollout.ref_qpos[0]).sum()),
-        )
-    return np.interp(t0 + np.arange(rollout.num_steps) * rollout.dt, t_ref, ref.source_time)
+    return np.interp(reference_times(rollout, ref), t_ref, ref.source_time)
 
 
 def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
     from moim import __version__
     from moim.eval.report import build_report
-    from moim.io import check_distinct_inputs, check_output_dir, write_json
+    from moim.io import check_distinct_inputs, check_output_dir, check_output_file, write_json
     from moim.paths import RUNS_DIR
     from moim.robots import get_robot
 
@@ -509,6 +502,10 @@ def run(args: argparse.Namespace) -> int:
     run_path = None if args.rollout else (args.run if args.run is not None else default_policy())
     out = args.out or RUNS_DIR / "eval" / ("rollouts" if run_path is None else run_path.name)
     check_output_dir(out)  # before any rollout
+    if args.html:
+        from moim.eval.report_page import PAGE
+
+        check_output_file(out / PAGE)  # e.g. a folder of that name: refused now, not at the end
     if args.rollout:
         controllers, refs, info = rollouts_from_files(args)
     else:
@@ -567,6 +564,16 @@ def run(args: argparse.Namespace) -> int:
     if video["status"] != "written" and args.video:
         print(f"video skipped: {video['reason']}", file=sys.stderr)
     print(f"wrote {out / 'metrics.json'}")
+    if args.html:
+        from moim.eval.report_page import write_report_page
+
+        # --source-video comes with exactly one --reference: the motion every rollout shows
+        clips = {n for per in controllers.values() for n in per}
+        videos = dict.fromkeys(clips, args.source_video) if args.source_video else {}
+        page = write_report_page(
+            out, report, controllers, {n: r for n, (_, r) in refs.items()}, spec, videos
+        )
+        print(f"wrote {page} (open it in a browser, or: moim view {out})")
     return 0
 
 
