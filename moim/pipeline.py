@@ -5,7 +5,8 @@
     DIR/motion.npz      HumanMotion (moim extract for videos, the loaders otherwise)
     DIR/reference.npz   ReferenceMotion (moim retarget)
     DIR/run/            training run (python -m moim.train): configs, metrics.jsonl, policy
-    DIR/eval/           metrics.json, plots/, videos/ (python -m moim.eval)
+    DIR/eval/           metrics.json, plots/, videos/, report.html (python -m moim.eval;
+                        open report.html, or: moim view DIR)
 
 A stage is skipped when its output exists and ``DIR/stages.json`` records the same input
 (file size + mtime + SHA-256 of the upstream output) and the same settings; ``--force``
@@ -303,8 +304,8 @@ def _run_stages(args: argparse.Namespace, backend: str, out: Path) -> int:
         "video": args.video,
         "video_seconds": args.video_seconds,
     }
-    if log.fresh("eval", key, eval_dir / "metrics.json"):
-        print(f"[4/4] eval: cached {eval_dir / 'metrics.json'}")
+    if log.fresh("eval", key, eval_dir / "report.html"):  # an evaluation without one is redone
+        print(f"[4/4] eval: cached {eval_dir / 'report.html'}")
     else:
         print("[4/4] eval: policy vs PD replay")
         from moim.eval.cli import main as eval_main
@@ -326,7 +327,7 @@ def _run_stages(args: argparse.Namespace, backend: str, out: Path) -> int:
         if rc:
             return rc
         log.record("eval", key)
-    print(f"moim run: done -> {out}")
+    print(f"moim run: done -> {out} (the evaluation as a page: {eval_dir / 'report.html'})")
     return 0
 
 

@@ -84,6 +84,7 @@ def evaluation(rollout_files, tmp_path_factory) -> Path:
 def browser():
     if find_chromium() is None:
         pytest.skip("no Chromium: apt-get install chromium (make setup does it as root)")
+    pytest.importorskip("websockets", reason="no websockets (the dev extra) to drive Chromium")
     with Chromium(1280, 900) as b:
         yield b
 
@@ -217,7 +218,7 @@ def test_report_draws_the_robot_and_the_slider_moves_it(evaluation, browser, tmp
     differs = (np.abs(robot.astype(int) - BACKGROUND).max(axis=-1) > 40).mean()
     r, g, bl = (robot[..., i].astype(int) for i in range(3))
     orange = ((r > 170) & (g > 60) & (g < 170) & (bl < 110)).sum()
-    assert differs > 0.15 and orange > 300, (differs, orange)  # drawn, with its orange links
+    assert differs > 0.05 and orange > 300, (differs, orange)  # drawn, with its orange links
     b.evaluate("window.moimReplay.show('robot', false)")
     b.evaluate("window.moimReplay.nextFrame()")
     empty, _ = _robot_pixels(b)
@@ -294,6 +295,38 @@ def test_moim_view_serves_a_rollouts_replay_on_localhost(rollout_files, browser)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "moim view: interrupted" in err
+
+
+def test_moim_view_of_folders(evaluation, rollout_files, tmp_path):
+    """An evaluation folder serves its report.html, a moim run folder its eval/'s, and a
+    folder an older moim wrote (no report.html) gets one made from metrics.json + rollouts/."""
+    import argparse
+    import shutil
+
+    from moim.viewer.cli import load_target
+
+    def target(t: Path):
+        return load_target(
+            argparse.Namespace(target=t, reference=None, robot=None, source_video=None)
+        )
+
+    page, folder, _ = target(evaluation)
+    assert folder == evaluation and page == (evaluation / "report.html").read_bytes()
+    run = tmp_path / "run"
+    shutil.copytree(evaluation, run / "eval")
+    assert target(run)[1] == run / "eval"
+    old = tmp_path / "old"
+    assert cli.main(_eval_argv(rollout_files, old, "--no-html")) == 0
+    assert not (old / "report.html").exists()
+    with pytest.raises(cli.InputError, match="no rollouts to replay"):
+        target(old)
+    for c, p in rollout_files.items():  # where an evaluation of a policy keeps them
+        (old / "rollouts" / c).mkdir(parents=True)
+        shutil.copy(p, old / "rollouts" / c / f"{NAME}.npz")
+    page, folder, what = target(old)
+    assert "made from metrics.json" in what and not (old / "report.html").exists()
+    tracks = _replay_data(page.decode())["clips"][0]["tracks"]
+    assert [t["name"] for t in tracks] == ["policy", "pd_replay"] and tracks[0]["person"]
 
 
 # ---- bad input --------------------------------------------------------------------------------

@@ -10,8 +10,8 @@ The tables are made from ``metrics.json``'s keys, not from a fixed list: a metri
 of metrics, a nested dict) that a later moim adds to a controller's ``overall`` or
 ``per_reference`` entries gets its own rows, and a new top-level block its own section,
 without this module changing. Units come from the key's suffix (``_m`` shown in cm,
-``_rad``, ``_s``, ``_rad_s3``; ``*rate``/``*share`` as %), definitions from the report's
-``definitions``.
+``_rad``, ``_s``, ``_rad_s3``; ``*_share``, ``*_frac``, ``success_rate`` as %), definitions
+from the report's ``definitions``.
 
 The page is one file with everything inline (plots as PNG data, three.js, the replay and its
 data): it opens from a plain file with no network, and can be moved or mailed alone. Only
@@ -46,7 +46,8 @@ esc = html.escape
 # ---- values -------------------------------------------------------------------------------
 
 
-UNIT_SUFFIXES = ("_m", "_rad_s3", "_rad", "_s", "rate", "share", "_frac")
+SHARES = ("_share", "_frac", "success_rate")  # shown as %: shares of frames, fractions
+UNIT_SUFFIXES = ("_m", "_rad_s3", "_rad", "_s", *SHARES)
 
 
 def unit_key(key: str, sub: str | None) -> str:
@@ -74,7 +75,7 @@ def format_value(key: str, v: Any) -> str:
             return f"{v:.4f} rad"
         if key.endswith("_s"):
             return f"{v:.3f} s"
-        if key.endswith(("rate", "share", "_frac")):
+        if key.endswith(SHARES):
             return f"{100 * v:.1f} %"
         return f"{v:.4g}"
     if isinstance(v, (list, tuple)):

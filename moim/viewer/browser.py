@@ -207,9 +207,18 @@ class Chromium:
                 raise BrowserError(f"{expression!r} still false after {timeout_s:g} s")
             time.sleep(poll_s)
 
-    def screenshot(self) -> bytes:
-        """The viewport as PNG bytes."""
-        return base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
+    def screenshot(self, full_page: bool = False) -> bytes:
+        """The viewport (or the whole page) as PNG bytes."""
+        params: dict[str, Any] = {"format": "png"}
+        if full_page:
+            w, h = self.evaluate(
+                "[document.documentElement.scrollWidth, document.documentElement.scrollHeight]"
+            )
+            params.update(
+                captureBeyondViewport=True,
+                clip={"x": 0, "y": 0, "width": w, "height": h, "scale": 1},
+            )
+        return base64.b64decode(self.send("Page.captureScreenshot", **params)["data"])
 
     def click(self, x: float, y: float) -> None:
         """A left click at viewport point (x, y) [CSS px], as a user's mouse makes it."""

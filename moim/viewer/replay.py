@@ -10,8 +10,8 @@ from pathlib import Path
 from moim.errors import InputError
 from moim.motion.reference import FORMAT as REFERENCE_FORMAT
 from moim.motion.reference import ReferenceMotion
-from moim.motion.rollout import FORMAT as ROLLOUT_FORMAT
 from moim.motion.rollout import FOLLOW_TOLERANCE_RAD, Rollout, follow_error
+from moim.motion.rollout import FORMAT as ROLLOUT_FORMAT
 
 DEFAULT_ROBOT = "iiwa14"
 

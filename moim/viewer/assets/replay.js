@@ -179,12 +179,16 @@
       this.floor.rotation.x = Math.PI / 2; // GridHelper lies in x-z; the floor is x-y
       this.scene.add(this.floor);
 
-      const geometries = rb.meshes.map((m) => {
+      // the robot: sharp edges kept (normals creased at 30 deg, vertices shared again where
+      // their normals agree: 12k vertices for the iiwa, not 44k); the ghost: smooth normals
+      const smooth = rb.meshes.map((m) => {
         const g = new T.BufferGeometry();
         g.setAttribute("position", new T.BufferAttribute(this.array(m.vert), 3));
         g.setIndex(new T.BufferAttribute(this.array(m.face), 1));
-        return T.toCreasedNormals(g, Math.PI / 6);
+        g.computeVertexNormals();
+        return g;
       });
+      const creased = smooth.map((g) => T.mergeVertices(T.toCreasedNormals(g, Math.PI / 6)));
       const ghostColor = rb.ghost_rgba;
       const ghostMaterial = new T.MeshLambertMaterial({
         color: new T.Color(ghostColor[0], ghostColor[1], ghostColor[2]),
@@ -195,7 +199,7 @@
       const makeRobot = (ghost) => {
         const bodies = rb.bodies.map(() => new T.Group());
         for (const g of rb.geoms) {
-          const geometry = this.geometry(g, geometries);
+          const geometry = this.geometry(g, ghost ? smooth : creased);
           const material = ghost ? ghostMaterial : new T.MeshLambertMaterial({
             color: new T.Color(g.rgba[0], g.rgba[1], g.rgba[2]),
             transparent: g.rgba[3] < 1, opacity: g.rgba[3],
@@ -293,6 +297,10 @@
       this.sourceTime = this.array(tr.source_time);
       this.videoFrame = this.array(tr.video_frame);
       this.slider.max = String(this.duration);
+      for (const [name, on] of [["ghost", !!tr.ghost], ["person", !!tr.person]]) {
+        this.root.querySelector(".mr-key-" + name).style.display = on ? "" : "none";
+        this.root.querySelector(".mr-show-" + name).parentElement.style.display = on ? "" : "none";
+      }
       const video = this.clip.video;
       this.videoBox.style.display = video ? "" : "none";
       if (video) this.videoBox.style.aspectRatio = video.width + " / " + video.height;
@@ -392,22 +400,25 @@
     }
 
     // ---- camera ----------------------------------------------------------------------------
-    // centre and radius [m] of everything the clip shows (robot bodies and person, all frames)
+    // centre [m] and radius [m] of what the clip shows: the robot's meshes and the person at
+    // keyframes spread over the track (the whole sweep), and of one such frame (the median)
     bounds() {
-      const box = new T.Box3();
-      const add = (arr, stride, width) => {
-        if (!arr) return;
-        for (let i = 0; i + 2 < arr.length; i += stride * width) {
-          const v = new T.Vector3(arr[i], arr[i + 1], arr[i + 2]);
-          if (Number.isFinite(v.x + v.y + v.z)) box.expandByPoint(v);
-        }
-      };
-      add(this.poses, 1, 7);
-      add(this.personPoints, 1, 3);
-      box.expandByPoint(new T.Vector3(0, 0, 0));
-      const centre = box.getCenter(new T.Vector3());
-      const radius = Math.max(0.4, 0.5 * box.getSize(new T.Vector3()).length());
-      return [centre, radius];
+      const all = new T.Box3();
+      const radii = [];
+      const n = this.track.n;
+      const keep = this.time;
+      for (let i = 0; i < 24; i++) {
+        this.time = (Math.round((i * (n - 1)) / 23) * this.track.dt_s);
+        this.applyPose();
+        const box = new T.Box3().setFromObject(this.robot.group);
+        if (this.personPoints) this.joints.forEach((j) => { if (j.visible) box.expandByPoint(j.position); });
+        radii.push(0.5 * box.getSize(new T.Vector3()).length());
+        all.union(box);
+      }
+      this.time = keep;
+      this.applyPose();
+      radii.sort((a, b) => a - b);
+      return [all.getCenter(new T.Vector3()), 0.5 * all.getSize(new T.Vector3()).length(), radii[12]];
     }
 
     fitTarget() {
@@ -418,9 +429,11 @@
     }
 
     setView(name) {
-      const [centre, radius] = this.bounds();
+      const [centre, sweep, frame] = this.bounds();
       const dir = new T.Vector3(...VIEWS[name]).normalize();
-      const dist = (0.65 * radius) / Math.sin((this.camera.fov * Math.PI) / 360);
+      // the robot of one frame large, most of the sweep in view
+      const radius = Math.max(0.75 * frame, 0.5 * sweep);
+      const dist = radius / Math.sin((this.camera.fov * Math.PI) / 360);
       this.controls.target.copy(centre);
       this.camera.position.copy(centre).addScaledVector(dir, dist);
       this.controls.update();
@@ -473,6 +486,7 @@
         framesDrawn: this.framesDrawn,
         firstDrawMs: this.firstDrawMs,
         fps: this.fps(),
+        software: this.software,
         bodies: this.robot.moving.map((b) => b.position.toArray()),
       };
     }
