@@ -42,24 +42,24 @@ $(STAMP): pyproject.toml requirements.lock
 setup: $(STAMP) system-packages
 
 # Rendering needs EGL + Mesa, the report tests a Chromium; install them when we can (root with
-# apt), else say how.
+# apt), else say how. $(call apt_or_note,CHECK,PACKAGES,PURPOSE,NOTE): nothing when the command
+# CHECK succeeds (a variable: commas in it would split the call's arguments).
+HAS_EGL = $(BIN)/python -c "import ctypes.util,sys; sys.exit(0 if ctypes.util.find_library('EGL') else 1)"
+HAS_CHROMIUM = command -v chromium >/dev/null || command -v chromium-browser >/dev/null
+define apt_or_note
+	@if $(1); then \
+	    true; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing $(2) $(3)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(2) >/dev/null; \
+	else \
+	    echo "note: $(4); install: sudo apt-get install $(2)"; \
+	fi
+endef
+
 system-packages:
-	@if $(BIN)/python -c "import ctypes.util,sys; sys.exit(0 if ctypes.util.find_library('EGL') else 1)"; then \
-	    true; \
-	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	    echo "installing $(APT_PACKAGES) for offscreen rendering"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(APT_PACKAGES) >/dev/null; \
-	else \
-	    echo "note: videos need EGL; install: sudo apt-get install $(APT_PACKAGES)"; \
-	fi
-	@if command -v chromium >/dev/null || command -v chromium-browser >/dev/null; then \
-	    true; \
-	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	    echo "installing $(BROWSER_PACKAGES) for the report tests (headless)"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(BROWSER_PACKAGES) >/dev/null; \
-	else \
-	    echo "note: the report tests need Chromium (they skip without it); install: sudo apt-get install $(BROWSER_PACKAGES)"; \
-	fi
+	$(call apt_or_note,$(HAS_EGL),$(APT_PACKAGES),for offscreen rendering,videos need EGL)
+	$(call apt_or_note,$(HAS_CHROMIUM),$(BROWSER_PACKAGES),for the report tests (headless),the report tests need Chromium (they skip without it))
 
 demo: setup
 	$(BIN)/moim run data/samples/seed/sample_video_h36m17_3d.npz --out $(OUT)
