@@ -175,6 +175,17 @@ def test_new_metric_blocks_show_up_without_code_changes(evaluation):
     assert "<h2>person_study</h2>" in body and "True, False" in body
 
 
+def test_keyframes_come_at_the_display_rate():
+    from moim.viewer.scene import MAX_KEYFRAMES, keyframe_rows
+
+    rows, dt = keyframe_rows(13374, 0.02)  # the sample: every second row, 25 keyframes/s
+    assert dt == pytest.approx(0.04) and len(rows) == 6687 and rows[1] == 2
+    rows, dt = keyframe_rows(36, 1 / 12)  # slower than the display: every row
+    assert len(rows) == 36 and dt == pytest.approx(1 / 12)
+    rows, dt = keyframe_rows(10**6, 0.02)  # 5.6 h: fewer keyframes, not a larger page
+    assert len(rows) <= MAX_KEYFRAMES and dt == pytest.approx(0.02 * 112)
+
+
 def test_the_bundled_samples_page_stays_small(ref):
     """The whole sample (267 s at 0.02 s, two controllers): keyframes at the display rate
     keep the page under the issue's 20 MB."""

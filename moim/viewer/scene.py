@@ -7,7 +7,8 @@ the world pose of every moving body from ``mj_kinematics``: for the robot (the r
 ``qpos``), the ghost (its ``ref_qpos``), and the person's arm (the reference's
 ``human_points``, thorax/shoulder/elbow/wrist [m]), all in the robot base frame (= world,
 z up). Keyframes come at the display rate (:data:`DISPLAY_FPS`, every ``stride``-th row as the
-MP4s pick them), not every control step; the page interpolates between them.
+MP4s pick them; at most :data:`MAX_KEYFRAMES` a track), not every control step; the page
+interpolates between them.
 
 Schema (:func:`replay_json`, ``format = "moim.replay"``, ``version = 1``)::
 
@@ -45,6 +46,7 @@ from moim.robots import RobotSpec
 FORMAT = "moim.replay"
 VERSION = 1
 DISPLAY_FPS = 30.0  # keyframes per second of motion, at most
+MAX_KEYFRAMES = 9000  # per track (6 min at 25/s, ~5 MB in the page); longer clips get fewer
 VISIBLE_GROUPS = (0, 1, 2)  # MuJoCo's viewer shows geom groups 0-2 by default
 GHOST_RGBA = (0.3, 0.6, 1.0, 0.35)  # when the robot has no scene_ghost geoms to take it from
 EE = 3  # index of the end-effector in Rollout.site_pos (shoulder, elbow, wrist, ee)
@@ -55,8 +57,9 @@ def keyframe_rows(
     num_rows: int, dt: float, max_fps: float = DISPLAY_FPS
 ) -> tuple[np.ndarray, float]:
     """Rows shown as keyframes and their spacing [s]: every ``stride``-th row,
-    ``stride = ceil((1 / dt) / max_fps)`` (as the MP4s pick their frames)."""
-    stride = max(1, math.ceil((1.0 / dt) / max_fps - 1e-9))
+    ``stride = ceil((1 / dt) / max_fps)`` (as the MP4s pick their frames), and a longer
+    stride where that would exceed :data:`MAX_KEYFRAMES`."""
+    stride = max(1, math.ceil((1.0 / dt) / max_fps - 1e-9), math.ceil(num_rows / MAX_KEYFRAMES))
     rows = np.arange(0, num_rows, stride)
     return rows, dt * stride
 

@@ -331,7 +331,7 @@
       return [k0, k1, k - k0];
     }
 
-    applyPose() {
+    applyPose(labels = true) {
       const [k0, k1, f] = this.span();
       const pose = (arr, bodies) => {
         const m = bodies.length;
@@ -354,7 +354,7 @@
       this.floor.visible = !this.floor.userData.hidden;
       this.person.visible = !!this.personPoints && !this.person.userData.hidden;
       if (this.personPoints) this.posePerson(k0, k1, f);
-      this.updateLabels(k0, k1, f);
+      if (labels) this.updateLabels(k0, k1, f);
     }
 
     posePerson(k0, k1, f) {
@@ -408,15 +408,15 @@
       const n = this.track.n;
       const keep = this.time;
       for (let i = 0; i < 24; i++) {
-        this.time = (Math.round((i * (n - 1)) / 23) * this.track.dt_s);
-        this.applyPose();
+        this.time = Math.round((i * (n - 1)) / 23) * this.track.dt_s;
+        this.applyPose(false);
         const box = new T.Box3().setFromObject(this.robot.group);
         if (this.personPoints) this.joints.forEach((j) => { if (j.visible) box.expandByPoint(j.position); });
         radii.push(0.5 * box.getSize(new T.Vector3()).length());
         all.union(box);
       }
       this.time = keep;
-      this.applyPose();
+      this.applyPose(false);
       radii.sort((a, b) => a - b);
       return [all.getCenter(new T.Vector3()), 0.5 * all.getSize(new T.Vector3()).length(), radii[12]];
     }
