@@ -109,6 +109,7 @@ def test_eval_writes_a_self_contained_report(evaluation):
     page = (evaluation / "report.html").read_text()
     report = json.loads((evaluation / "metrics.json").read_text())
     assert report["summary"][0] in page  # the verdict
+    assert f"reference file <code>{SAMPLE}</code>" in page  # matched by its joint angles
     for key, value in report["controllers"]["policy"]["overall"].items():
         assert f">{key}</td>" in page, key
         if isinstance(value, dict):

@@ -202,8 +202,15 @@ def _anchor(name: str) -> str:
 
 
 def reference_section(
-    name: str, report: Mapping[str, Any], out: Path, plots: Sequence[str], in_replay: bool
+    name: str,
+    report: Mapping[str, Any],
+    out: Path,
+    plots: Sequence[str],
+    in_replay: bool,
+    ref_key: str | None = None,
 ) -> str:
+    """One reference's section; ``ref_key``: its entry in ``meta.references`` where that is
+    named otherwise (a ``--rollout`` file names its reference's source)."""
     ctrl = report["controllers"]
     columns = {
         c: rep["per_reference"][name] for c, rep in ctrl.items() if name in rep["per_reference"]
@@ -213,11 +220,11 @@ def reference_section(
         for comp in report.get("comparisons", {}).values()
         if name in comp.get("per_reference", {})
     ]
-    meta = report.get("meta", {}).get("references", {}).get(name, {})
-    src = f'<p class="meta">reference file <code>{esc(str(meta["path"]))}</code>' if meta else ""
-    if meta.get("source"):
-        src += f", made from <code>{esc(str(meta['source']))}</code>"
-    src += "</p>" if meta else ""
+    meta = report.get("meta", {}).get("references", {}).get(ref_key or name)
+    src = ""
+    if meta:
+        made = f", made from <code>{esc(str(meta['source']))}</code>" if meta.get("source") else ""
+        src = f'<p class="meta">reference file <code>{esc(str(meta.get("path")))}</code>{made}</p>'
     button = (
         f'<button class="link" type="button" data-clip="{esc(name)}">replay it above</button>'
         if in_replay
@@ -258,9 +265,15 @@ document.addEventListener("click", (e) => {
 
 
 def report_body(
-    report: Mapping[str, Any], out: Path, replay_clips: Sequence[str], replay_note: str = ""
+    report: Mapping[str, Any],
+    out: Path,
+    replay_clips: Sequence[str],
+    replay_note: str = "",
+    ref_keys: Mapping[str, str] | None = None,
 ) -> str:
-    """The page's HTML inside ``<main>`` (the replay's markup included)."""
+    """The page's HTML inside ``<main>`` (the replay's markup included); ``replay_clips``:
+    the references in the replay; ``ref_keys``: reference name -> its ``meta.references``
+    entry, where they differ."""
     from moim.viewer.page import replay_markup
 
     meta = report.get("meta", {})
@@ -306,7 +319,10 @@ def report_body(
         if more:
             parts.append(f"<h3>{esc(c)}: more</h3>{generic_html(more)}")
     parts.append("</section>")
-    parts += [reference_section(n, report, out, plots, n in replay_clips) for n in refs]
+    keys = ref_keys or {}
+    parts += [
+        reference_section(n, report, out, plots, n in replay_clips, keys.get(n)) for n in refs
+    ]
     rest = [p for p in plots if not any(p.startswith(f"plots/{n}/") for n in refs)]
     if rest:
         parts.append(f'<section id="training"><h2>Training</h2>{plots_html(out, rest)}</section>')
@@ -331,16 +347,14 @@ def source_video_of(ref: ReferenceMotion | None) -> Path | None:
     return p if p.suffix.lower() in VIDEO_SUFFIXES and p.is_file() else None
 
 
-def followed_reference(
-    rollout: Rollout, refs: Mapping[str, ReferenceMotion]
-) -> ReferenceMotion | None:
-    """The one of ``refs`` that ``rollout`` followed, where its name did not say (a
-    ``--rollout`` file names the reference's source, not its file), else None."""
+def followed_reference(rollout: Rollout, refs: Mapping[str, ReferenceMotion]) -> str | None:
+    """The key of the one of ``refs`` that ``rollout`` followed, where its name did not say
+    (a ``--rollout`` file names its reference's source, not its file), else None."""
     from moim.motion.rollout import FOLLOW_TOLERANCE_RAD, follow_error
 
     errors = {n: follow_error(rollout, r) for n, r in refs.items()}
     best = min(errors, key=lambda n: errors[n], default=None)
-    return refs[best] if best is not None and errors[best] <= FOLLOW_TOLERANCE_RAD else None
+    return best if best is not None and errors[best] <= FOLLOW_TOLERANCE_RAD else None
 
 
 def evaluation_replay(
@@ -349,10 +363,10 @@ def evaluation_replay(
     spec: RobotSpec,
     policy: str,
     source_videos: Mapping[str, Path] | None = None,
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], dict[str, str]]:
     """The replay of an evaluation: one clip per reference, one track per controller (the
     policy first); the person where the reference is known, the source video where one was
-    given or the reference names one that exists."""
+    given or the reference names one that exists. Also: clip -> the key of ``refs`` used."""
     from moim.viewer import scene as S
     from moim.viewer.video import source_frames
 
@@ -361,9 +375,13 @@ def evaluation_replay(
     order = sorted(controllers, key=lambda c: c != policy)
     names = list(dict.fromkeys(n for c in order for n in controllers[c]))
     clips = []
+    matched: dict[str, str] = {}
     for name in names:
         first = next(controllers[c][name] for c in order if name in controllers[c])
-        ref = refs.get(name) or followed_reference(first, refs)
+        key = name if name in refs else followed_reference(first, refs)
+        ref = refs[key] if key is not None else None
+        if key is not None:
+            matched[name] = key
         tracks, times = [], {}
         for c in order:
             if name in controllers[c]:
@@ -374,7 +392,7 @@ def evaluation_replay(
         video_path = (source_videos or {}).get(name) or source_video_of(ref)
         video = source_frames(video_path, times) if video_path is not None and times else None
         clips.append(S.clip_json(store, name, tracks, video))
-    return S.replay_json(poser.geometry(store), clips, store)
+    return S.replay_json(poser.geometry(store), clips, store), matched
 
 
 def report_html(
@@ -389,7 +407,7 @@ def report_html(
     from moim.viewer.page import page_html
 
     policy = str(report.get("policy", "policy"))
-    replay = evaluation_replay(controllers, refs, spec, policy, source_videos)
+    replay, matched = evaluation_replay(controllers, refs, spec, policy, source_videos)
     clips = [c["name"] for c in replay["clips"]]
     missing = [c["name"] for c in replay["clips"] if c["tracks"][0]["person"] is None]
     note = (
@@ -399,7 +417,7 @@ def report_html(
         else ""
     )
     title = f"moim evaluation: {report.get('meta', {}).get('robot', '')}"
-    return page_html(title, report_body(report, out, clips, note), replay)
+    return page_html(title, report_body(report, out, clips, note, matched), replay)
 
 
 def write_report_page(
@@ -437,6 +455,7 @@ def read_report(path: Path) -> dict[str, Any]:
 def page_from_folder(folder: Path) -> str:
     """The report page of an evaluation folder that has none (an older moim wrote it), from
     its ``metrics.json``, ``rollouts/`` and the reference files ``metrics.json`` names."""
+    from moim.paths import REPO_ROOT
     from moim.robots import get_robot
     from moim.sources.study_reference import load_any_reference
 
@@ -458,6 +477,8 @@ def page_from_folder(folder: Path) -> str:
     refs = {}
     for name, r in meta.get("references", {}).items():
         p = Path(str(r.get("path", "")))
+        if not p.is_file() and not p.is_absolute():  # relative to where eval ran: try the repo
+            p = REPO_ROOT / p
         if p.is_file():
             refs[name] = load_any_reference(p, spec.name)
     return report_html(report, controllers, refs, spec, folder)

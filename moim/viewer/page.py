@@ -58,6 +58,7 @@ def page_html(title: str, body: str, replay: dict[str, Any] | None = None) -> st
         '<html lang="en"><head><meta charset="utf-8">\n'
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f"<title>{html.escape(title)}</title>\n"
+        '<link rel="icon" href="data:,">\n'  # no favicon request, to a server or a folder
         f"<style>{asset('page.css')}</style>\n"
         f"</head><body><main>\n{body}\n</main>\n{scripts}\n</body></html>\n"
     )

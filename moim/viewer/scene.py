@@ -256,7 +256,7 @@ def reference_track(
         "dt_s": float(kdt),
         "poses": store.add(poser.poses(ref.qpos[rows])),
         "ghost": None,
-        "person": store.add(person),
+        "person": None if person is None else store.add(person),
         "ee_error_m": None,
         "source_time": store.add(src_t),
         "video_frame": None,
@@ -264,18 +264,21 @@ def reference_track(
     return track, src_t
 
 
-def _person_and_source_time(ref: ReferenceMotion, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The person's points (N, 4, 3) [m] and the source time (N,) [s] at reference times
-    ``t`` [s], linearly interpolated between rows (a NaN point stays NaN)."""
+def _person_and_source_time(
+    ref: ReferenceMotion, t: np.ndarray
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The person's points (N, 4, 3) [m] (None where the reference has none, e.g. the study's
+    qpos files) and the source time (N,) [s] at reference times ``t`` [s], linearly
+    interpolated between rows (a NaN point stays NaN)."""
     pos = np.clip(np.asarray(t) / ref.dt, 0, ref.num_frames - 1)
     i0 = np.floor(pos).astype(int)
     i1 = np.minimum(i0 + 1, ref.num_frames - 1)
     w = (pos - i0)[:, None, None]
     hp = np.asarray(ref.human_points)
-    person = (1 - w) * hp[i0] + w * hp[i1]
+    person = ((1 - w) * hp[i0] + w * hp[i1]).astype(np.float32)
     st = np.asarray(ref.source_time)
     src_t = (1 - w[:, 0, 0]) * st[i0] + w[:, 0, 0] * st[i1]
-    return person.astype(np.float32), src_t.astype(np.float32)
+    return (None if np.isnan(person).all() else person), src_t.astype(np.float32)
 
 
 def clip_json(
