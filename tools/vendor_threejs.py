@@ -41,6 +41,7 @@ EXPORTS = (
     "Group",
     "HemisphereLight",
     "Mesh",
+    "MeshBasicMaterial",
     "MeshLambertMaterial",
     "PerspectiveCamera",
     "Quaternion",

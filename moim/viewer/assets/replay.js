@@ -163,7 +163,10 @@
       this.software = softwareGL();
       // multisampling costs a CPU renderer (SwiftShader, llvmpipe) more than the rest of a frame
       this.renderer = new T.WebGLRenderer({ canvas: this.canvas, antialias: !this.software });
-      this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+      this.fullRatio = Math.min(window.devicePixelRatio || 1, 2);
+      // drawn on the CPU, a playing replay renders fewer pixels (a paused one all of them)
+      this.playRatio = this.software ? 0.7 * this.fullRatio : this.fullRatio;
+      this.renderer.setPixelRatio(this.fullRatio);
       this.scene = new T.Scene();
       this.scene.background = new T.Color(0xeef1f5);
       this.camera = new T.PerspectiveCamera(35, 1, 0.01, 100);
@@ -226,15 +229,15 @@
       this.ghost = makeRobot(true);
 
       // drawn over the robot (whose arm it overlaps by construction), so it is never hidden
-      const personMaterial = new T.MeshLambertMaterial({ color: PERSON_COLOR, depthTest: false, transparent: true, opacity: 0.9 });
+      const personMaterial = new T.MeshLambertMaterial({ color: PERSON_COLOR, depthTest: false });
       this.person = new T.Group();
       this.joints = [0, 1, 2, 3].map(() => {
-        const s = new T.Mesh(new T.SphereGeometry(0.024, 20, 12), personMaterial);
+        const s = new T.Mesh(new T.SphereGeometry(0.024, 14, 8), personMaterial);
         s.renderOrder = 3;
         this.person.add(s);
         return s;
       });
-      const bone = new T.CylinderGeometry(0.011, 0.011, 1, 12);
+      const bone = new T.CylinderGeometry(0.011, 0.011, 1, 8, 1, true);
       bone.translate(0, 0.5, 0); // from its base at the origin, along +y
       this.bones = [0, 1, 2].map(() => {
         const c = new T.Mesh(bone, personMaterial);
@@ -318,6 +321,11 @@
     play(on) {
       if (on && this.time >= this.duration) this.time = 0;
       this.playing = on;
+      const ratio = on ? this.playRatio : this.fullRatio;
+      if (this.renderer.getPixelRatio() !== ratio) {
+        this.renderer.setPixelRatio(ratio);
+        this.resize();
+      }
       this.playButton.textContent = on ? "pause" : "play";
       this.dirty = true;
     }
