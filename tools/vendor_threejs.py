@@ -41,7 +41,6 @@ EXPORTS = (
     "Group",
     "HemisphereLight",
     "Mesh",
-    "MeshBasicMaterial",
     "MeshLambertMaterial",
     "PerspectiveCamera",
     "Quaternion",

@@ -197,8 +197,9 @@ def plots_html(out: Path, rels: Sequence[str]) -> str:
     return f'<div class="plots">{"".join(_img(out, r) for r in rels)}</div>' if rels else ""
 
 
-def _anchor(name: str) -> str:
-    return "ref-" + "".join(c if c.isalnum() else "-" for c in name)
+def _anchor(name: str, prefix: str = "ref-") -> str:
+    """An element id for a reference or block name (any characters)."""
+    return prefix + "".join(c if c.isalnum() else "-" for c in name)
 
 
 def reference_section(
@@ -287,7 +288,7 @@ def report_body(
     nav = [("replay", "3D replay"), ("overall", "overall metrics")]
     nav += [(_anchor(n), n) for n in refs]
     others = [k for k in report if k not in LAID_OUT]
-    nav += [(f"block-{k}", k) for k in others] + [("settings", "settings")]
+    nav += [(_anchor(k, "block-"), k) for k in others] + [("settings", "settings")]
     parts = [
         f"<h1>Did the robot imitate the person? {esc(str(meta.get('robot', '')))}</h1>",
         '<p class="meta">'
@@ -328,7 +329,7 @@ def report_body(
         parts.append(f'<section id="training"><h2>Training</h2>{plots_html(out, rest)}</section>')
     for k in others:
         parts.append(
-            f'<section id="block-{esc(k)}"><h2>{esc(k)}</h2>{generic_html(report[k], k)}</section>'
+            f'<section id="{_anchor(k, "block-")}"><h2>{esc(k)}</h2>{generic_html(report[k], k)}</section>'
         )
     parts.append(settings_html(report))
     parts.append(_CLIP_BUTTONS)

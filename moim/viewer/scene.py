@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from moim.eval.report import EE  # the end-effector's index in Rollout.site_pos
 from moim.motion.reference import ReferenceMotion
 from moim.motion.rollout import Rollout, reference_times
 from moim.robots import RobotSpec
@@ -49,7 +50,6 @@ DISPLAY_FPS = 30.0  # keyframes per second of motion, at most
 MAX_KEYFRAMES = 9000  # per track (6 min at 25/s, ~5 MB in the page); longer clips get fewer
 VISIBLE_GROUPS = (0, 1, 2)  # MuJoCo's viewer shows geom groups 0-2 by default
 GHOST_RGBA = (0.3, 0.6, 1.0, 0.35)  # when the robot has no scene_ghost geoms to take it from
-EE = 3  # index of the end-effector in Rollout.site_pos (shoulder, elbow, wrist, ee)
 _GEOM_TYPES = {2: "sphere", 3: "capsule", 4: "ellipsoid", 5: "cylinder", 6: "box", 7: "mesh"}
 
 
@@ -111,6 +111,10 @@ class RobotPoser:
         """(N, J) [rad] -> (N, M, 7) f4: position [m] and quaternion (w x y z) of each moving
         body, world frame. Joints past ``J`` (e.g. fingers) stay at 0."""
         qpos = np.atleast_2d(np.asarray(qpos, np.float64))
+        if qpos.shape[1] > len(self.qpos_adr):
+            raise ValueError(
+                f"{qpos.shape[1]} joint angles for {self.spec.name}'s {len(self.qpos_adr)} joints"
+            )
         adr = self.qpos_adr[: qpos.shape[1]]
         ids = self.moving_ids
         out = np.empty((qpos.shape[0], len(ids), 7), np.float32)
