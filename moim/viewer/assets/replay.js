@@ -523,7 +523,12 @@
     const replays = [];
     for (const root of document.querySelectorAll(".moim-replay[data-replay]")) {
       const data = JSON.parse(document.getElementById(root.dataset.replay).textContent);
-      replays.push(new Replay(root, data));
+      try {
+        replays.push(new Replay(root, data));
+      } catch (e) { // e.g. no WebGL: the rest of the page stands, the replay says why
+        root.replaceChildren(el("p", { class: "note", text: "The 3D replay cannot run here: " + e.message }));
+        console.error(e);
+      }
     }
     window.moimReplays = replays;
     window.moimReplay = replays[0] || null;
