@@ -84,6 +84,16 @@ def main() -> None:
                 b.navigate(page.as_uri())
                 b.wait_for("window.moimReplay && window.moimReplay.framesDrawn > 0", 60, 0.01)
                 opened.append(time.perf_counter() - t0)
+                phases = b.evaluate(
+                    "(() => { const s = window.moimReplay.state(); const n = "
+                    "performance.getEntriesByType('navigation')[0]; return [n.responseEnd, "
+                    "s.startMs, s.builtMs, s.firstDrawMs]; })()"
+                )
+                read, start, built, first = phases
+                print(
+                    f"  in the page [ms since navigation]: file read {read:.0f}, script start "
+                    f"{start:.0f}, scene built {built:.0f}, first frame {first:.0f}"
+                )
                 b.evaluate("document.getElementById('replay').scrollIntoView()")
                 b.evaluate("window.moimReplay.speed = 4; window.moimReplay.play(true)")
                 time.sleep(5)

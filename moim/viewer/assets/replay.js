@@ -22,9 +22,13 @@
   const Y = new T.Vector3(0, 1, 0);
 
   function decode(arr) {
-    const bin = atob(arr.b64);
-    const bytes = new Uint8Array(bin.length);
-    for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+    let bytes;
+    if (Uint8Array.fromBase64) bytes = Uint8Array.fromBase64(arr.b64); // native, ~10x faster
+    else {
+      const bin = atob(arr.b64);
+      bytes = new Uint8Array(bin.length);
+      for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+    }
     return new DTYPES[arr.dtype](bytes.buffer);
   }
 
@@ -55,6 +59,7 @@
 
   class Replay {
     constructor(root, data) {
+      this.startMs = performance.now(); // [ms] since navigation: when the script began
       this.root = root;
       this.data = data;
       this.arrays = new Map();
@@ -74,6 +79,7 @@
       this.buildScene();
       this.select(0, 0);
       this.setView("3/4");
+      this.builtMs = performance.now(); // scene, meshes and first track decoded
       this.lastNow = null;
       requestAnimationFrame((now) => this.loop(now));
     }
@@ -492,6 +498,8 @@
         duration: this.duration,
         playing: this.playing,
         framesDrawn: this.framesDrawn,
+        startMs: this.startMs,
+        builtMs: this.builtMs,
         firstDrawMs: this.firstDrawMs,
         fps: this.fps(),
         software: this.software,
