@@ -150,7 +150,9 @@ def test_keyframes_are_poses_of_mujoco_forward_kinematics(evaluation, rollout_fi
     data = _replay_data((evaluation / "report.html").read_text())
     track = data["clips"][0]["tracks"][1]  # pd_replay
     arr = data["arrays"][track["poses"]]
-    poses = np.frombuffer(base64.b64decode(arr["b64"]), "<f4").reshape(arr["shape"])
+    assert arr["dtype"] == "i2"  # 16-bit steps of 0.1 mm and 1/32767
+    raw = np.frombuffer(base64.b64decode(arr["b64"]), "<i2").reshape(arr["shape"])
+    poses = raw * np.asarray(arr["scale"])
     r = Rollout.load(rollout_files["pd_replay"])
     model = get_robot("iiwa14").load_model("robot")
     d = mujoco.MjData(model)
@@ -158,8 +160,8 @@ def test_keyframes_are_poses_of_mujoco_forward_kinematics(evaluation, rollout_fi
     d.qpos[:7] = r.qpos[2 * k]
     mujoco.mj_kinematics(model, d)
     link7 = model.body("link7").id
-    assert np.allclose(poses[k, -1, :3], d.xpos[link7], atol=1e-6)
-    assert np.allclose(np.abs(poses[k, -1, 3:] @ d.xquat[link7]), 1.0, atol=1e-5)
+    assert np.abs(poses[k, -1, :3] - d.xpos[link7]).max() <= 0.5e-4  # [m]
+    assert np.allclose(np.abs(poses[k, -1, 3:] @ d.xquat[link7]), 1.0, atol=1e-8)
 
 
 def test_new_metric_blocks_show_up_without_code_changes(evaluation):

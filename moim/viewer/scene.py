@@ -19,9 +19,11 @@ Schema (:func:`replay_json`, ``format = "moim.replay"``, ``version = 1``)::
     clips:  [{name, duration_s, video: {frames: [JPEG base64], width, height, path} | null,
              tracks: [{name, n, dt_s, poses, ghost, person, ee_error_m, source_time,
                        video_frame}]}]   (array ids or null)
-    arrays: {id: {dtype: f4|u2|u4, shape, b64}}   (little-endian; identical arrays stored once)
+    arrays: {id: {dtype: f4|u2|u4|i2, shape, b64, scale}}   (little-endian; identical arrays
+            stored once; an i2 array is ``value = int * scale[i % len(scale)]``)
 
-``poses``/``ghost``: (N, M, 7) f4, the M moving bodies [m, unit quaternion w x y z];
+``poses``/``ghost``: (N, M, 7) i2 (:meth:`ArrayStore.add_poses`), the M moving bodies
+[m, unit quaternion w x y z];
 ``person``: (N, 4, 3) f4 [m], NaN where the person was not seen; ``ee_error_m``: (N,) f4
 |x_ee_ref - x_ee| [m]; ``source_time``: (N,) f4 [s] of the source motion; ``video_frame``:
 (N,) u2 index into ``video.frames``.
@@ -47,7 +49,8 @@ from moim.robots import RobotSpec
 FORMAT = "moim.replay"
 VERSION = 1
 DISPLAY_FPS = 30.0  # keyframes per second of motion, at most
-MAX_KEYFRAMES = 9000  # per track (6 min at 25/s, ~5 MB in the page); longer clips get fewer
+MAX_KEYFRAMES = 9000  # per track (6 min at 25/s, ~3 MB in the page); longer clips get fewer
+POSITION_STEP_M = 1e-4  # body positions are stored as int16 multiples of this [m]
 VISIBLE_GROUPS = (0, 1, 2)  # MuJoCo's viewer shows geom groups 0-2 by default
 GHOST_RGBA = (0.3, 0.6, 1.0, 0.35)  # when the robot has no scene_ghost geoms to take it from
 _GEOM_TYPES = {2: "sphere", 3: "capsule", 4: "ellipsoid", 5: "cylinder", 6: "box", 7: "mesh"}
@@ -72,14 +75,30 @@ class ArrayStore:
         self._ids: dict[str, str] = {}
 
     def add(self, a: np.ndarray, dtype: str = "f4") -> str:
+        """Store ``a`` as ``dtype`` (``f4``, ``u2``, ``u4``); its id."""
         a = np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<"))
+        return self._put(a, {"dtype": dtype})
+
+    def add_poses(self, poses: np.ndarray) -> str:
+        """Store body poses (..., 7) [m, quaternion] as 16-bit integers: positions in steps of
+        :data:`POSITION_STEP_M` (within +-3.27 m, else as f4), quaternion components in steps
+        of 1/32767 -- half the bytes of f4, below a tenth of a millimetre on screen."""
+        poses = np.asarray(poses, np.float64)
+        scale = np.array([POSITION_STEP_M] * 3 + [1 / 32767] * 4)
+        q = np.rint(poses / scale)
+        if np.abs(q).max(initial=0) > 32767:
+            return self.add(poses)
+        a = np.ascontiguousarray(q, dtype="<i2")
+        return self._put(a, {"dtype": "i2", "scale": [float(x) for x in scale]})
+
+    def _put(self, a: np.ndarray, head: dict[str, Any]) -> str:
         raw = a.tobytes()
-        digest = hashlib.sha1(raw + str(a.shape).encode()).hexdigest()
+        digest = hashlib.sha1(raw + str((a.shape, head)).encode()).hexdigest()
         if digest not in self._ids:
             key = f"a{len(self._ids)}"
             self._ids[digest] = key
             self.arrays[key] = {
-                "dtype": dtype,
+                **head,
                 "shape": list(a.shape),
                 "b64": base64.b64encode(raw).decode("ascii"),
             }
@@ -233,8 +252,8 @@ def rollout_track(
         "name": name,
         "n": int(len(rows)),
         "dt_s": float(kdt),
-        "poses": store.add(poser.poses(rollout.qpos[rows])),
-        "ghost": store.add(poser.poses(rollout.ref_qpos[rows])),
+        "poses": store.add_poses(poser.poses(rollout.qpos[rows])),
+        "ghost": store.add_poses(poser.poses(rollout.ref_qpos[rows])),
         "person": None if person is None else store.add(person),
         "ee_error_m": store.add(ee),
         "source_time": None if src_t is None else store.add(src_t),
@@ -258,7 +277,7 @@ def reference_track(
         "name": name,
         "n": int(len(rows)),
         "dt_s": float(kdt),
-        "poses": store.add(poser.poses(ref.qpos[rows])),
+        "poses": store.add_poses(poser.poses(ref.qpos[rows])),
         "ghost": None,
         "person": None if person is None else store.add(person),
         "ee_error_m": None,

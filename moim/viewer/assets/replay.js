@@ -9,7 +9,7 @@
 (function () {
   "use strict";
   const T = window.THREE;
-  const DTYPES = { f4: Float32Array, u2: Uint16Array, u4: Uint32Array };
+  const DTYPES = { f4: Float32Array, u2: Uint16Array, u4: Uint32Array, i2: Int16Array };
   const SPEEDS = [0.1, 0.25, 0.5, 1, 2, 4, 8, 16, 32];
   const PERSON_COLOR = 0xc2187a;
   const VIEWS = { // camera direction from the target (robot base frame: x forward, z up)
@@ -29,7 +29,12 @@
       bytes = new Uint8Array(bin.length);
       for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
     }
-    return new DTYPES[arr.dtype](bytes.buffer);
+    const raw = new DTYPES[arr.dtype](bytes.buffer);
+    if (!arr.scale) return raw;
+    const out = new Float32Array(raw.length); // quantised: value = int * scale[i % k]
+    const k = arr.scale.length;
+    for (let i = 0; i < raw.length; i++) out[i] = raw[i] * arr.scale[i % k];
+    return out;
   }
 
   function el(tag, attrs, children) {
@@ -235,7 +240,8 @@
       this.ghost = makeRobot(true);
 
       // drawn over the robot (whose arm it overlaps by construction), so it is never hidden
-      const personMaterial = new T.MeshLambertMaterial({ color: PERSON_COLOR, depthTest: false });
+      // (in the transparent pass, after the ghost, which would tint it otherwise)
+      const personMaterial = new T.MeshLambertMaterial({ color: PERSON_COLOR, depthTest: false, transparent: true });
       this.person = new T.Group();
       this.joints = [0, 1, 2, 3].map(() => {
         const s = new T.Mesh(new T.SphereGeometry(0.024, 14, 8), personMaterial);
