@@ -157,7 +157,7 @@
       this.slider.addEventListener("pointerup", () => { this.scrubbing = false; });
       this.slider.addEventListener("input", () => this.setTime(+this.slider.value));
       r.addEventListener("keydown", (e) => {
-        if (e.target.tagName === "SELECT") return;
+        if (["SELECT", "INPUT", "BUTTON"].includes(e.target.tagName)) return; // their own keys
         if (e.key === " ") { this.play(!this.playing); e.preventDefault(); }
         else if (e.key === "ArrowRight" || e.key === "ArrowLeft") {
           const step = (e.key === "ArrowRight" ? 1 : -1) * this.track.dt_s;
