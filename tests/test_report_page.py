@@ -178,6 +178,29 @@ def test_new_metric_blocks_show_up_without_code_changes(evaluation):
     assert "<h2>person_study</h2>" in body and "True, False" in body
 
 
+def test_creased_normals_keep_edges_sharp_and_curves_smooth():
+    from moim.viewer.scene import crease_normals
+
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    faces = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1]]
+    faces += [[2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    v, n, f = crease_normals(corners, np.array(faces))
+    assert len(v) == 24 and f.shape == (12, 3)  # each side its own 4 corners
+    centre = v[f].mean(axis=1)  # every corner's normal is its side's outward normal
+    side = np.rint(2 * (centre - 0.5) / np.abs(2 * (centre - 0.5)).max(axis=1, keepdims=True))
+    assert np.array_equal(np.rint(n[f]), np.repeat(side[:, None], 3, axis=1).astype(np.float32))
+    # a finely tessellated sphere has no edge: no vertex is split, normals point outwards
+    th, ph = np.meshgrid(np.linspace(0.3, np.pi - 0.3, 20), np.linspace(0, 2 * np.pi, 41)[:-1])
+    p = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1).reshape(-1, 3)
+    idx = np.arange(40 * 20).reshape(40, 20)
+    a, b, c, d = idx[:, :-1], np.roll(idx, -1, 0)[:, :-1], np.roll(idx, -1, 0)[:, 1:], idx[:, 1:]
+    quads = np.stack([a, b, c, d], -1).reshape(-1, 4)
+    tris = np.concatenate([quads[:, [0, 2, 1]], quads[:, [0, 3, 2]]])  # outward, as MuJoCo winds
+    v, n, f = crease_normals(p, tris)
+    assert len(v) == len(p)
+    assert (np.einsum("ij,ij->i", n, v / np.linalg.norm(v, axis=1, keepdims=True)) > 0.99).all()
+
+
 def test_keyframes_come_at_the_display_rate():
     from moim.viewer.scene import MAX_KEYFRAMES, keyframe_rows
 

@@ -9,9 +9,8 @@ npm's ``three`` ships ES modules only (``build/three.module.js`` imports ``three
 which a page opened from a plain file cannot load (module scripts from ``file://`` are
 blocked). This script installs ``three`` and ``esbuild`` at the pinned versions into a
 temporary folder and bundles the classes the replay uses (:data:`EXPORTS`, plus three's
-``OrbitControls``, ``mergeVertices`` and ``toCreasedNormals`` addons) into one minified
-classic script that defines the global ``THREE``: 0.58 MB instead of the 2.2 MB of the two
-module files.
+``OrbitControls`` addon) into one minified classic script that defines the global
+``THREE``: 0.57 MB instead of the 2.2 MB of the two module files.
 The bundle's first line names the versions; ``moim/viewer/assets/README.md`` the provenance.
 """
 
@@ -55,7 +54,6 @@ ENTRY = (
     + ",\n  ".join(EXPORTS)
     + "\n} from 'three';\n"
     + "export { OrbitControls } from 'three/addons/controls/OrbitControls.js';\n"
-    + "export { mergeVertices, toCreasedNormals } from 'three/addons/utils/BufferGeometryUtils.js';\n"
 )
 BANNER = (
     f"/* three.js r{THREE_VERSION.split('.')[1]} (npm three@{THREE_VERSION}, MIT licence: "

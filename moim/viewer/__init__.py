@@ -10,10 +10,11 @@ verdict and the tables, with the real iiwa meshes, the ghost and the person's sk
 
 - **three.js** (npm ``three``, MIT): one 0.58 MB classic script (the classes used, bundled
   and minified by ``tools/vendor_threejs.py``); it draws MuJoCo's compiled meshes as they
-  are (the iiwa's 8 visual meshes, 14.8k triangles, 0.24 MB of base64 in the page, no
-  decimation needed), any overlay (ghost, skeleton) is a few lines, and it is the most used
-  WebGL library. Upkeep: the replay uses only long-stable classes (meshes, Lambert
-  material, orbit controls); a new version is ``THREE_VERSION`` in the tool and a rebuild.
+  are (the iiwa's 8 visual meshes, 14.8k triangles, with normals creased on the host: 0.42 MB
+  of base64 in the page, no decimation needed), any overlay (ghost, skeleton) is a few
+  lines, and it is the most used WebGL library. Upkeep: the replay uses only long-stable
+  classes (meshes, Lambert material, orbit controls); a new version is ``THREE_VERSION`` in
+  the tool and a rebuild.
 - MuJoCo Studio's web client (``mujoco-studio-wasm``, in the mujoco 4.0.1 wheel): full
   MuJoCo rendering (Filament), but 6.8 MB of WebAssembly + JS, built with pthreads that need
   cross-origin-isolation headers (so a server, not a file), and it renders a *simulation*

@@ -14,8 +14,8 @@ Schema (:func:`replay_json`, ``format = "moim.replay"``, ``version = 1``)::
 
     robot:  name, bodies (B names), moving (B bools), static_pose (B x [x y z qw qx qy qz] for
             bodies welded to the world, else null), geoms ([{body, type, size, pos, quat,
-            rgba, mesh}]: geom pose in its body frame, MuJoCo sizes [m]), meshes ([{vert, face}]
-            array ids), ghost_rgba
+            rgba, mesh}]: geom pose in its body frame, MuJoCo sizes [m]), meshes ([{vert, normal,
+            face}] array ids: :func:`crease_normals`), ghost_rgba
     clips:  [{name, duration_s, video: {frames: [JPEG base64], width, height, path} | null,
              tracks: [{name, n, dt_s, poses, ghost, person, ee_error_m, source_time,
                        video_frame}]}]   (array ids or null)
@@ -51,6 +51,7 @@ VERSION = 1
 DISPLAY_FPS = 30.0  # keyframes per second of motion, at most
 MAX_KEYFRAMES = 9000  # per track (6 min at 25/s, ~3 MB in the page); longer clips get fewer
 POSITION_STEP_M = 1e-4  # body positions are stored as int16 multiples of this [m]
+CREASE_DEG = 30.0  # mesh edges sharper than this stay sharp (normals are not averaged over them)
 VISIBLE_GROUPS = (0, 1, 2)  # MuJoCo's viewer shows geom groups 0-2 by default
 GHOST_RGBA = (0.3, 0.6, 1.0, 0.35)  # when the robot has no scene_ghost geoms to take it from
 _GEOM_TYPES = {2: "sphere", 3: "capsule", 4: "ellipsoid", 5: "cylinder", 6: "box", 7: "mesh"}
@@ -79,17 +80,23 @@ class ArrayStore:
         a = np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<"))
         return self._put(a, {"dtype": dtype})
 
+    def add_scaled(self, a: np.ndarray, scale: list[float]) -> str:
+        """Store ``a`` (..., K) as 16-bit integer multiples of ``scale`` (K steps, one per last
+        axis component); as f4 where a value does not fit."""
+        a = np.asarray(a, np.float64)
+        q = np.rint(a / np.asarray(scale))
+        if np.abs(q).max(initial=0) > 32767:
+            return self.add(a)
+        return self._put(
+            np.ascontiguousarray(q, dtype="<i2"),
+            {"dtype": "i2", "scale": [float(x) for x in scale]},
+        )
+
     def add_poses(self, poses: np.ndarray) -> str:
         """Store body poses (..., 7) [m, quaternion] as 16-bit integers: positions in steps of
         :data:`POSITION_STEP_M` (within +-3.27 m, else as f4), quaternion components in steps
         of 1/32767 -- half the bytes of f4, below a tenth of a millimetre on screen."""
-        poses = np.asarray(poses, np.float64)
-        scale = np.array([POSITION_STEP_M] * 3 + [1 / 32767] * 4)
-        q = np.rint(poses / scale)
-        if np.abs(q).max(initial=0) > 32767:
-            return self.add(poses)
-        a = np.ascontiguousarray(q, dtype="<i2")
-        return self._put(a, {"dtype": "i2", "scale": [float(x) for x in scale]})
+        return self.add_scaled(poses, [POSITION_STEP_M] * 3 + [1 / 32767] * 4)
 
     def _put(self, a: np.ndarray, head: dict[str, Any]) -> str:
         raw = a.tobytes()
@@ -161,12 +168,15 @@ class RobotPoser:
                 if k not in meshes:
                     v0, nv = int(m.mesh_vertadr[k]), int(m.mesh_vertnum[k])
                     f0, nf = int(m.mesh_faceadr[k]), int(m.mesh_facenum[k])
-                    face = m.mesh_face[f0 : f0 + nf]
+                    vert, normal, face = crease_normals(
+                        m.mesh_vert[v0 : v0 + nv], m.mesh_face[f0 : f0 + nf]
+                    )
                     meshes[k] = len(mesh_list)
                     mesh_list.append(
                         {
-                            "vert": store.add(m.mesh_vert[v0 : v0 + nv], "f4"),
-                            "face": store.add(face, "u2" if nv < 65536 else "u4"),
+                            "vert": store.add(vert, "f4"),
+                            "normal": store.add_scaled(normal, [1 / 32767] * 3),
+                            "face": store.add(face, "u2" if len(vert) < 65536 else "u4"),
                         }
                     )
                 mesh = meshes[k]
@@ -196,6 +206,44 @@ class RobotPoser:
             "meshes": mesh_list,
             "ghost_rgba": list(ghost_rgba(self.spec)),
         }
+
+
+def crease_normals(
+    vert: np.ndarray, face: np.ndarray, crease_deg: float = CREASE_DEG
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mesh with vertex normals that keep its sharp edges: ``(vert (V', 3), normal (V', 3),
+    face (F, 3))``. Each corner's normal is the area-weighted mean of the normals of the faces
+    around its vertex that lie within ``crease_deg`` of its own face's; corners of one vertex
+    whose normals agree share it again, the others get copies (V' >= V). Like MuJoCo's own
+    normals (``smoothnormal="false"``: faces at large angles are left out of a vertex's
+    mean), so cube edges stay sharp; computed here, so the browser computes none."""
+    vert = np.asarray(vert, np.float64)
+    face = np.asarray(face, np.int64)
+    cross = np.cross(vert[face[:, 1]] - vert[face[:, 0]], vert[face[:, 2]] - vert[face[:, 0]])
+    unit = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-30)
+    c_face = np.repeat(np.arange(len(face)), 3)  # corner -> its face
+    c_vert = face.ravel()  # corner -> its vertex
+    order = np.argsort(c_vert, kind="stable")
+    size = np.bincount(c_vert, minlength=len(vert))  # corners per vertex
+    start = np.concatenate([[0], np.cumsum(size)[:-1]])
+    # every ordered pair (corner i, corner j) of one vertex: i's normal gathers j's face
+    d = size[c_vert[order]]
+    i = np.repeat(order, d)
+    first = start[c_vert[i]]
+    offset = np.arange(len(i)) - np.repeat(np.cumsum(d) - d, d)
+    j = order[first + offset]
+    near = np.einsum("ij,ij->i", unit[c_face[i]], unit[c_face[j]]) >= np.cos(np.radians(crease_deg))
+    normal = np.zeros((len(c_vert), 3))
+    np.add.at(normal, i[near], cross[c_face[j[near]]])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
+    # corners of one vertex with the same normal (to 1e-3) share one output vertex
+    key = np.concatenate([c_vert[:, None], np.rint(normal * 1000).astype(np.int64)], axis=1)
+    _, first_corner, new = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return (
+        vert[c_vert[first_corner]].astype(np.float32),
+        normal[first_corner].astype(np.float32),
+        new.reshape(-1, 3),
+    )
 
 
 def ghost_rgba(spec: RobotSpec) -> tuple[float, ...]:

@@ -193,16 +193,14 @@
       this.floor.rotation.x = Math.PI / 2; // GridHelper lies in x-z; the floor is x-y
       this.scene.add(this.floor);
 
-      // the robot: sharp edges kept (normals creased at 30 deg, vertices shared again where
-      // their normals agree: 12k vertices for the iiwa, not 44k); the ghost: smooth normals
-      const smooth = rb.meshes.map((m) => {
+      // the meshes as the page carries them: vertex normals creased on the host
+      const meshes = rb.meshes.map((m) => {
         const g = new T.BufferGeometry();
         g.setAttribute("position", new T.BufferAttribute(this.array(m.vert), 3));
+        g.setAttribute("normal", new T.BufferAttribute(this.array(m.normal), 3));
         g.setIndex(new T.BufferAttribute(this.array(m.face), 1));
-        g.computeVertexNormals();
         return g;
       });
-      const creased = smooth.map((g) => T.mergeVertices(T.toCreasedNormals(g, Math.PI / 6)));
       const ghostColor = rb.ghost_rgba;
       const ghostMaterial = new T.MeshLambertMaterial({
         color: new T.Color(ghostColor[0], ghostColor[1], ghostColor[2]),
@@ -213,7 +211,7 @@
       const makeRobot = (ghost) => {
         const bodies = rb.bodies.map(() => new T.Group());
         for (const g of rb.geoms) {
-          const geometry = this.geometry(g, ghost ? smooth : creased);
+          const geometry = this.geometry(g, meshes);
           const material = ghost ? ghostMaterial : new T.MeshLambertMaterial({
             color: new T.Color(g.rgba[0], g.rgba[1], g.rgba[2]),
             transparent: g.rgba[3] < 1, opacity: g.rgba[3],
