@@ -237,6 +237,13 @@ def _robot_pixels(b: Chromium) -> tuple[np.ndarray, dict]:
     return img[y0:y1, x0:x1], box
 
 
+def _rect(b: Chromium, selector: str) -> dict:
+    """Where an element is on screen [CSS px]."""
+    return b.evaluate(
+        f"JSON.parse(JSON.stringify(document.querySelector('{selector}').getBoundingClientRect()))"
+    )
+
+
 def test_report_draws_the_robot_and_the_slider_moves_it(evaluation, browser, tmp_path):
     b = browser
     t0 = time.perf_counter()
@@ -265,10 +272,8 @@ def test_report_draws_the_robot_and_the_slider_moves_it(evaluation, browser, tmp
     # a click on the slider, as a mouse does it, moves the replay to that time
     before = b.evaluate("window.moimReplay.state()")
     video_before = b.evaluate("document.querySelector('.mr-video-img').src")
-    r = b.evaluate(
-        "(() => { const r = document.querySelector('.mr-slider').getBoundingClientRect(); return [r.left, r.width, r.top + r.height / 2]; })()"
-    )
-    b.click(r[0] + 0.8 * r[1], r[2])
+    slider = _rect(b, ".mr-slider")
+    b.click(slider["left"] + 0.8 * slider["width"], slider["top"] + slider["height"] / 2)
     b.evaluate("window.moimReplay.nextFrame()")
     after = b.evaluate("window.moimReplay.state()")
     assert after["time"] == pytest.approx(0.8 * after["duration"], abs=0.05 * after["duration"])
@@ -282,11 +287,8 @@ def test_report_draws_the_robot_and_the_slider_moves_it(evaluation, browser, tmp
     assert not same, "the picture did not change"
     assert b.evaluate("document.querySelector('.mr-video-img').src") != video_before
     # the play button plays
-    b.click(
-        *b.evaluate(
-            "(() => { const r = document.querySelector('.mr-play').getBoundingClientRect(); return [r.left + 5, r.top + 5]; })()"
-        )
-    )
+    button = _rect(b, ".mr-play")
+    b.click(button["left"] + 5, button["top"] + 5)
     time.sleep(0.5)
     assert b.evaluate("window.moimReplay.state().playing")
     assert not b.console_errors(), b.console_errors()
