@@ -10,13 +10,15 @@ and the reference delayed by 3 rows (FK only), which cost the page the same. The
 is ``write_report_page`` alone (what ``python -m moim.eval`` adds after metrics.json and the
 plots). Open-and-draw: from ``Page.navigate`` of the file to the replay's first frame drawn.
 Frame rate: frames the replay draws per second while it plays (ghost, person and floor
-shown), over the last 120 frames after 5 s of play at 4x.
+shown), over the last 120 frames after 5 s of play at 4x; beside it the CPU time Chromium
+spends per frame (all its processes), which depends less on what else the machine runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -77,7 +79,7 @@ def main() -> None:
         if find_chromium() is None:
             print("no Chromium: browser figures skipped")
             return
-        opened, fps = [], []
+        opened, fps, cpu_ms = [], [], []
         for _ in range(args.repeats):
             with Chromium(1280, 900) as b:
                 t0 = time.perf_counter()
@@ -96,8 +98,12 @@ def main() -> None:
                 )
                 b.evaluate("document.getElementById('replay').scrollIntoView()")
                 b.evaluate("window.moimReplay.speed = 4; window.moimReplay.play(true)")
-                time.sleep(5)
+                time.sleep(1)
+                c0, f0 = b.cpu_seconds(), b.evaluate("window.moimReplay.framesDrawn")
+                time.sleep(4)
+                c1, f1 = b.cpu_seconds(), b.evaluate("window.moimReplay.framesDrawn")
                 fps.append(b.evaluate("window.moimReplay.fps()"))
+                cpu_ms.append(1000 * (c1 - c0) / max(f1 - f0, 1))
                 errors = b.console_errors()
                 software = b.evaluate("window.moimReplay.software")
         print(
@@ -105,6 +111,11 @@ def main() -> None:
             f"(min {min(opened):.2f}, max {max(opened):.2f}); replay frame rate: median "
             f"{statistics.median(fps):.1f} frames/s (min {min(fps):.1f}, max {max(fps):.1f}); "
             f"software GL: {software}; console errors: {len(errors)}"
+        )
+        print(
+            f"Chromium CPU time per replay frame (all its processes): median "
+            f"{statistics.median(cpu_ms):.0f} ms (min {min(cpu_ms):.0f}, max {max(cpu_ms):.0f}); "
+            f"load average while measured: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
         )
 
 

@@ -226,6 +226,21 @@ class Chromium:
             extra = {} if kind == "mouseMoved" else {"button": "left", "clickCount": 1}
             self.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, **extra)
 
+    def cpu_seconds(self) -> float:
+        """CPU time [s] used so far by this Chromium's processes (all of its process group;
+        Linux ``/proc``; 0 where that cannot be read)."""
+        if self._proc is None:
+            return 0.0
+        total = 0
+        for entry in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = entry.read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue  # ended meanwhile
+            if int(fields[2]) == self._proc.pid:  # pgrp: the group start() made
+                total += int(fields[11]) + int(fields[12])  # utime + stime [ticks]
+        return total / os.sysconf("SC_CLK_TCK")
+
     def console_errors(self) -> list[str]:
         """Console errors, uncaught exceptions and browser-logged errors so far, one line each."""
         out = []
