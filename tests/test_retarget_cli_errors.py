@@ -102,7 +102,7 @@ def test_output_is_input_refused(tmp_path, clip, capsys):
         (["timing.max_local_slowdown=0.5"], "timing.max_local_slowdown must be a number >= 1"),
         (["timing.speed_percentile=101"], "timing.speed_percentile must be a percentile"),
         (["timing.local_window_s=-1"], "timing.local_window_s must be a number >= 0"),
-        (["ik.solver=nosuch"], "ik.solver must be an installed QP solver (daqp"),
+        (["ik.solver=nosuch"], "ik.solver must be an installed QP solver ("),
         (["ik.max_iters=0"], "ik.max_iters must be an integer >= 1"),
         (["ik.first_frame_iters=-1"], "ik.first_frame_iters must be an integer >= 1"),
         (["ik.wrist_cost=0"], "ik.wrist_cost must be a number > 0"),
@@ -118,6 +118,8 @@ def test_bad_improved_settings_named(tmp_path, clip, capsys, settings, words):
     sets = sum((["--set", s] for s in settings), [])
     rc, err = _retarget(capsys, clip, "-o", out, *FAST, *sets)
     assert rc == 2 and words in err, err
+    if "QP solver" in words:  # the installed solvers are named, moim's own among them
+        assert "daqp" in err.split(words, 1)[1], err
     assert not out.exists() and not list(tmp_path.glob(".out*"))
 
 
