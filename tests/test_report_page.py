@@ -32,7 +32,7 @@ from moim.robots.kinematics import Kinematics
 from moim.viewer.browser import Chromium, find_chromium
 from moim.viewer.page import REPLAY_DATA_ID
 
-SAMPLE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"  # dt 0.02 s, 13374 rows
+SAMPLE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"  # dt 0.02 s, 1100 rows
 VIDEO = SAMPLES_DIR / "videos" / "slp_pose_test_video.mp4"
 ROWS = 250  # 5 s of the sample
 NAME = "sample_video_h36m17_3d"  # eval names a --rollout's reference by the source it names
@@ -130,8 +130,17 @@ def test_eval_writes_a_self_contained_report(evaluation):
     poses = data["arrays"][track["poses"]]
     assert poses["shape"] == [ROWS // 2, 7, 7]  # 7 moving bodies of the iiwa, pos + quat
     assert data["arrays"][track["person"]]["shape"] == [ROWS // 2, 4, 3]
-    # the video frames of the source times shown (5 s of the sample are 0.16 s of its source)
-    assert clip["video"]["height"] == 240 and len(clip["video"]["frames"]) == 6
+    # the video frames of the source times shown: one per video frame the 5 s of the sample
+    # cover (~2.5 s of its source at the sample's pace)
+    import cv2
+
+    cap = cv2.VideoCapture(str(VIDEO))
+    fps, count = cap.get(cv2.CAP_PROP_FPS), cap.get(cv2.CAP_PROP_FRAME_COUNT)
+    cap.release()
+    st = ReferenceMotion.load(SAMPLE).source_time[:ROWS]
+    covered = min((st[-1] - st[0]) * fps + 1, count)  # the 1.9 s video ends first
+    assert clip["video"]["height"] == 240
+    assert abs(len(clip["video"]["frames"]) - covered) <= 2
     assert data["arrays"][track["video_frame"]]["shape"] == [ROWS // 2]
     # the robot is the MJCF's 8 visual meshes (not the collision copies), in its colours
     geoms = data["robot"]["geoms"]
@@ -161,7 +170,8 @@ def test_keyframes_are_poses_of_mujoco_forward_kinematics(evaluation, rollout_fi
     mujoco.mj_kinematics(model, d)
     link7 = model.body("link7").id
     assert np.abs(poses[k, -1, :3] - d.xpos[link7]).max() <= 0.5e-4  # [m]
-    assert np.allclose(np.abs(poses[k, -1, 3:] @ d.xquat[link7]), 1.0, atol=1e-8)
+    # 16-bit quaternion components (steps of 1/32767): the dot product within 1e-4 of 1
+    assert np.allclose(np.abs(poses[k, -1, 3:] @ d.xquat[link7]), 1.0, atol=1e-4)
 
 
 def test_new_metric_blocks_show_up_without_code_changes(evaluation):
