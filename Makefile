@@ -18,7 +18,7 @@ help:
 	@echo "                retarget -> train (CPU default, <= 15 min) -> evaluate -> $(OUT)/"
 	@echo "make test       run the test suite (CPU, no GPU needed; TEST_WORKERS=2 xdist workers)"
 	@echo "make test-fast  the test suite without the tests marked slow"
-	@echo "make setup      create .venv with moim, its pinned dependencies and the dev/video extras"
+	@echo "make setup      create .venv with moim, its pinned dependencies and the dev/video/deploy extras"
 	@echo "make retarget   retarget the bundled sample to $(OUT)/reference.npz"
 	@echo "make train      python -m moim.train (defaults: bundled sample, GPU if present)"
 	@echo "make eval       python -m moim.eval (defaults: shipped policy, bundled sample)"
@@ -31,7 +31,7 @@ help:
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c requirements.lock -e ".[dev,video]"
+	$(BIN)/python -m pip install -q -c requirements.lock -e ".[dev,video,deploy]"
 	# mediapipe pulls opencv-contrib-python (a GUI build needing libGL); both wheels ship cv2/.
 	# Re-install the headless build over it so `import cv2` needs no GUI libraries.
 	$(BIN)/python -m pip install -q --no-deps --force-reinstall \

@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "inspect": "moim.inspect",
     "train": "moim.train.cli",
     "eval": "moim.eval.cli",
+    "export": "moim.export.cli",
     "run": "moim.pipeline",
     "view": "moim.viewer.cli",
 }

@@ -9,6 +9,7 @@ from contextlib import contextmanager
 
 import pytest
 
+from moim.paths import POLICIES_DIR, SAMPLES_DIR
 from moim.train.runtime import TEST_XLA_FLAG, configure
 
 # The tests compile many small programs and run each briefly: LLVM's optimisation of the
@@ -79,3 +80,43 @@ def pytest_collection_modifyitems(config, items):
     """The slow tests first, so pytest-xdist's workers (which take the first tests in turns)
     share them instead of one worker ending the run alone on a long one."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+# The bundled sample (a real retargeted motion at 0.02 s) and the shipped tracking policy, for
+# the export, deploy and cross-simulator tests.
+SHIPPED = POLICIES_DIR / "iiwa14_improved_general"
+SAMPLE = SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz"
+
+
+def reference_slice(first: int, last: int, time_scale: float = 1.0):
+    """Rows [first, last) of the bundled sample, played ``time_scale`` times as fast."""
+    from moim.motion.reference import ReferenceMotion
+
+    r = ReferenceMotion.load(SAMPLE)
+    rows = slice(first, last)
+    return ReferenceMotion(
+        robot=r.robot,
+        joint_names=r.joint_names,
+        dt=r.dt / time_scale,
+        qpos=r.qpos[rows],
+        qvel=r.qvel[rows] * time_scale,
+        site_names=r.site_names,
+        site_pos=r.site_pos[rows],
+        human_points=r.human_points[rows],
+        source_time=r.source_time[rows],
+        mode=r.mode,
+        source=f"{SAMPLE} rows {first}-{last}",
+    )
+
+
+def sharpest_window(frames: int) -> tuple[int, int]:
+    """(first, last) of the ``frames`` rows of the bundled sample centred on its largest
+    joint acceleration (second difference): its hardest part to track and to export."""
+    import numpy as np
+
+    from moim.motion.reference import ReferenceMotion
+
+    q = ReferenceMotion.load(SAMPLE).qpos
+    turn = int(np.argmax(np.abs(np.diff(q, 2, axis=0)).max(axis=1))) + 1
+    first = min(max(turn - frames // 2, 0), len(q) - frames)
+    return first, first + frames
