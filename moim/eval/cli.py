@@ -15,6 +15,13 @@ trained with the study-faithful configuration), and writes to ``--out``:
 ``--rollout CONTROLLER=FILE.npz`` (repeatable) evaluates saved rollouts instead of running.
 Everything is checked before anything is written; files are written atomically.
 
+``--sim mujoco`` / ``--sim pybullet`` run the policy (exported to ONNX, through
+:class:`moim.deploy.Controller`) and PD replay in MuJoCo C (the robot's MJCF at 1 kHz) or in
+PyBullet (the study's iiwa URDF) instead of MJX, with the same metrics;
+``--set deploy.latency_s=0.02``, ``deploy.kp_scale=0.8``, ``deploy.noise_q_rad=...`` add
+control latency, actuator gain errors and sensor noise (:mod:`moim.sim.config`; in MJX:
+latency of one control step and gain errors only).
+
 A grasp policy (``moim train --config grasp``) is evaluated on ``--episodes`` held-out object
 placements instead (grasp-and-carry success, drops, tracking error while carrying,
 placement error, an MP4 of a carried object): :mod:`moim.eval.grasp_report`.
@@ -41,6 +48,8 @@ POLICY = "policy"
 STUDY_RUN = "study_run"
 MAX_VIDEO_SIDE = 8192  # offscreen framebuffers beyond this fail on common GL drivers
 ROLLOUT_ROBOT = "iiwa14"  # robot of --rollout files when --robot is not given
+SIMS = ("mjx", "mujoco", "pybullet")
+DEPLOY_PREFIX = "deploy."
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -130,13 +139,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="grasp policies: held-out object placements to evaluate (default 100)",
     )
     p.add_argument(
+        "--sim",
+        choices=SIMS,
+        default="mjx",
+        help="simulator of the rollouts: mjx (the training env, default), mujoco (MuJoCo C, "
+        "the robot MJCF at 1 kHz) or pybullet (the study's iiwa URDF); the last two run the "
+        "exported ONNX policy through moim.deploy",
+    )
+    p.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=VALUE",
         help="threshold override, e.g. success_ee_m=0.03 (keys: "
         "success_ee_m, success_joint_sum_rad, saturation_frac, lag_max_shift_s, "
-        "chatter_jitter_ratio)",
+        "chatter_jitter_ratio), or deploy.KEY=VALUE (keys: latency_s, noise_q_rad, "
+        "noise_qd_rad_s, kp_scale, kv_scale, gain_error, physics_dt, pybullet_servo, seed)",
     )
 
 
@@ -169,12 +187,15 @@ def parse_baselines(text: str) -> dict[str, Path | None]:
 
 
 def parse_thresholds(items: list[str]):
+    """The thresholds of the ``--set`` items that are not ``deploy.*``."""
     from moim.config import parse_value
     from moim.eval.report import Thresholds
 
     th = Thresholds()
     known = [f.name for f in fields(Thresholds)]
     for item in items:
+        if item.startswith(DEPLOY_PREFIX):
+            continue
         key, _, value = item.partition("=")
         if key not in known or not value:
             raise ConfigError(f"--set {item!r}: use KEY=VALUE with KEY one of {', '.join(known)}")
@@ -183,6 +204,13 @@ def parse_thresholds(items: list[str]):
             raise ConfigError(f"--set {item!r}: the value must be a positive number")
         th = replace(th, **{key: float(v)})
     return th
+
+
+def parse_deploy(items: list[str]):
+    """The deploy config (:mod:`moim.sim.config`) of the ``--set deploy.KEY=VALUE`` items."""
+    from moim.sim.config import deploy_config
+
+    return deploy_config([i[len(DEPLOY_PREFIX) :] for i in items if i.startswith(DEPLOY_PREFIX)])
 
 
 def rollout_robot(args: argparse.Namespace) -> str:
@@ -276,8 +304,9 @@ def _names(paths: list[Path]) -> list[str]:
 # ---- the two ways of getting rollouts -----------------------------------------------------
 
 
-def rollouts_from_policies(args, baselines) -> tuple[dict, dict, dict]:
-    """Run the policy and baselines: ``(controllers, references, info)``."""
+def rollouts_from_policies(args, baselines, deploy=None) -> tuple[dict, dict, dict]:
+    """Run the policy and baselines: ``(controllers, references, info)``; ``deploy``: the
+    deploy config (latency, noise, gain errors), run in ``args.sim``."""
     from moim.eval import controllers as C
     from moim.eval.report import PD_REPLAY
 
@@ -292,10 +321,12 @@ def rollouts_from_policies(args, baselines) -> tuple[dict, dict, dict]:
     names = _names(ref_paths)
     for r in runs.values():  # before any env is built: eval's own advice
         check_reference_dts(r.path, C.env_config(r, resample=args.resample), refs, ref_paths)
-    envs = {
-        c: C.make_env(r, C.env_config(r, resample=args.resample), refs, ref_paths)
-        for c, r in runs.items()
-    }  # checks dt
+    if args.sim != "mjx":
+        return _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy)
+    configs = {
+        c: _mjx_config(C.env_config(r, resample=args.resample), deploy) for c, r in runs.items()
+    }
+    envs = {c: C.make_env(r, configs[c], refs, ref_paths) for c, r in runs.items()}  # checks dt
     controllers = {c: C.rollouts(envs[c], r.policy_fn, names, c) for c, r in runs.items()}
     if PD_REPLAY in baselines:  # under the policy's own physics
         env = envs[POLICY]
@@ -306,6 +337,46 @@ def rollouts_from_policies(args, baselines) -> tuple[dict, dict, dict]:
         controllers,
         dict(zip(names, zip(ref_paths, refs, strict=True), strict=True)),
         {"runs": info, "logs": logs, "run_name": run_path.name},
+    )
+
+
+def _mjx_config(env_config, deploy):
+    """The env config with the deploy settings MJX has (latency of a step, gain errors)."""
+    from moim.config import apply_overrides
+    from moim.sim.evaluate import mjx_overrides
+
+    if deploy is None:
+        return env_config
+    period = float(env_config.substeps) * float(env_config.physics_dt)
+    return apply_overrides(env_config, mjx_overrides(deploy, period))
+
+
+def _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy):
+    """The policies and PD replay in MuJoCo C or PyBullet (:mod:`moim.sim.evaluate`)."""
+    import tempfile
+
+    from moim.eval.report import PD_REPLAY
+    from moim.sim.config import default_config
+    from moim.sim.evaluate import sim_rollouts
+
+    with tempfile.TemporaryDirectory(prefix="moim-export-") as tmp:
+        controllers, sim_info = sim_rollouts(
+            args.sim,
+            {c: r.path for c, r in runs.items()},
+            refs,
+            ref_paths,
+            names,
+            deploy if deploy is not None else default_config(),
+            Path(tmp),
+            args.resample,
+            replay=POLICY if PD_REPLAY in baselines else None,
+        )
+    info = {c: {"path": str(r.path)} for c, r in runs.items()}
+    logs = {c: r.path / "metrics.jsonl" for c, r in runs.items() if r.path.is_dir()}
+    return (
+        controllers,
+        dict(zip(names, zip(ref_paths, refs, strict=True), strict=True)),
+        {"runs": info, "logs": logs, "run_name": runs[POLICY].path.name, "sim": sim_info},
     )
 
 
@@ -516,13 +587,17 @@ def run(args: argparse.Namespace) -> int:
     from moim.robots import get_robot
 
     thresholds = parse_thresholds(args.set)
+    deploy = parse_deploy(args.set)
+    if args.rollout and args.sim != "mjx":
+        raise ConfigError("--sim runs policies; --rollout evaluates saved rollouts (drop one)")
     check_distinct_inputs(args.reference or [], "--reference")
     if args.episodes < 1:  # grasp policies use it; a typo for a tracking policy is refused too
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     check_video_args(args)
     check_robot_arg(args)
     run_path = None if args.rollout else (args.run if args.run is not None else default_policy())
-    out = args.out or RUNS_DIR / "eval" / ("rollouts" if run_path is None else run_path.name)
+    name = "rollouts" if run_path is None else run_path.name
+    out = args.out or RUNS_DIR / "eval" / (name if args.sim == "mjx" else f"{name}-{args.sim}")
     check_output_dir(out)  # before any rollout
     if args.html:
         from moim.eval.report_page import PAGE
@@ -535,10 +610,14 @@ def run(args: argparse.Namespace) -> int:
 
         prepare_runtime()
         if run_task(run_path) == "grasp":
+            if args.sim != "mjx" or any(i.startswith(DEPLOY_PREFIX) for i in args.set):
+                raise ConfigError("grasp policies are evaluated in MJX only (no --sim, deploy.*)")
             from moim.eval.grasp_report import run_grasp
 
             return run_grasp(args, run_path)
-        controllers, refs, info = rollouts_from_policies(args, parse_baselines(args.baselines))
+        controllers, refs, info = rollouts_from_policies(
+            args, parse_baselines(args.baselines), deploy
+        )
     policy = POLICY if POLICY in controllers else next(iter(controllers))
     spec = get_robot(next((ref.robot for _, ref in refs.values()), rollout_robot(args)))
 
@@ -559,6 +638,9 @@ def run(args: argparse.Namespace) -> int:
         },
         "runs": info.get("runs", {}),
         "deterministic": True,
+        "sim": info.get("sim", {"sim": "mjx", "deploy": deploy.to_dict()})
+        if not args.rollout
+        else None,
     }
     report = build_report(
         controllers,
