@@ -169,3 +169,56 @@ def test_exported_folder_is_checked(exported, tmp_path):
     (broken / "normalizer.json").unlink()
     with pytest.raises(InputError, match="normalizer.json is missing"):
         load_policy(broken)
+
+
+@pytest.mark.slow  # ~30 s: an untrained study-configuration policy, its env and its step
+def test_study_configuration_policy(tmp_path):
+    """The study's observation (21 z-scored values, step velocities) and absolute actions on
+    6 joints with the target low-pass: exported, the controller matches the env."""
+    from moim.envs.imitation import make_env
+    from moim.train.config import default_config
+    from moim.train.policy_io import save_untrained_policy
+
+    cfg = default_config("study", "cpu")
+    cfg.env.reference.resample = True
+    cfg.env.obs.study_normalise = "none"  # raw values: the z-score is checked below
+    env = make_env(cfg.env, [reference_slice(*sharpest_window(300))])
+    run = save_untrained_policy(tmp_path / "study", cfg, env)
+    policy = load_policy(export_policy(run, tmp_path / "exported"))
+    assert policy.meta["observation"]["kind"] == "study" and policy.observation_size == 21
+    assert policy.control_period == pytest.approx(1 / 12)
+    q_ref = np.asarray(env.bank.qpos, np.float64)
+    ctrl = Controller(policy, q_ref, np.asarray(env.bank.qvel, np.float64))
+    state = jax.jit(lambda key: env.reset_at(0, 0, key, noise=False))(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    ctrl.reset(0)
+    noise = np.random.default_rng(2).uniform(-0.01, 0.01, (8, 6))
+    for n, e in enumerate(noise):  # absolute actions near the reference: the arm follows it
+        a = q_ref[n, :6] / policy.meta["action"]["scale_rad"] + e
+        q = np.asarray(state.pipeline_state.qpos, np.float64)
+        dq = np.asarray(state.pipeline_state.qvel, np.float64)
+        obs, want_obs = ctrl.observation(q, dq), np.asarray(state.obs)
+        np.testing.assert_allclose(obs[:18], want_obs[:18], atol=2e-6)
+        # MJX's site positions come from the forward pass before the last physics step of
+        # the env's step (1/240 s before its joint angles): the ee error only to 2 mm
+        np.testing.assert_allclose(obs[18:], want_obs[18:], atol=2e-3)
+        state = step(state, jnp.asarray(a, jnp.float32))
+        want = np.clip(np.asarray(state.pipeline_state.ctrl), *policy.ctrl_range.T)
+        np.testing.assert_allclose(ctrl.targets(a, q), want, atol=2e-6)
+
+
+@pytest.mark.parametrize("normalise", ["whole", "per_part", "none"])
+def test_study_normalisation_is_the_env_s(normalise):
+    from moim.deploy.controller import _zscore
+    from moim.envs.observation import study_observation
+
+    rng = np.random.default_rng(3)
+    parts = [rng.normal(size=6) for _ in range(4)] + [rng.normal(size=3), rng.normal(size=3)]
+    want = np.asarray(study_observation(*map(jnp.asarray, parts), normalise))
+    raw = [parts[0], parts[0] - parts[1], parts[2] - parts[3], parts[4] - parts[5]]
+    if normalise == "per_part":
+        got = np.concatenate([_zscore(p) for p in raw])
+    else:
+        got = np.concatenate(raw)
+        got = _zscore(got) if normalise == "whole" else got
+    np.testing.assert_allclose(got, want, atol=1e-5)

@@ -308,7 +308,6 @@ def rollouts_from_policies(args, baselines, deploy=None) -> tuple[dict, dict, di
     """Run the policy and baselines: ``(controllers, references, info)``; ``deploy``: the
     deploy config (latency, noise, gain errors), run in ``args.sim``."""
     from moim.eval import controllers as C
-    from moim.eval.report import PD_REPLAY
 
     run_path = args.run if args.run is not None else default_policy()
     runs = {POLICY: C.load_run(run_path)}
@@ -321,38 +320,45 @@ def rollouts_from_policies(args, baselines, deploy=None) -> tuple[dict, dict, di
     names = _names(ref_paths)
     for r in runs.values():  # before any env is built: eval's own advice
         check_reference_dts(r.path, C.env_config(r, resample=args.resample), refs, ref_paths)
-    if args.sim != "mjx":
-        return _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy)
-    configs = {
-        c: _mjx_config(C.env_config(r, resample=args.resample), deploy) for c, r in runs.items()
-    }
-    envs = {c: C.make_env(r, configs[c], refs, ref_paths) for c, r in runs.items()}  # checks dt
-    controllers = {c: C.rollouts(envs[c], r.policy_fn, names, c) for c, r in runs.items()}
-    if PD_REPLAY in baselines:  # under the policy's own physics
-        env = envs[POLICY]
-        controllers[PD_REPLAY] = C.rollouts(env, C.replay_fn(env), names, PD_REPLAY)
+    if args.sim == "mjx":
+        controllers, sim = _rollouts_in_mjx(args, runs, refs, ref_paths, names, baselines, deploy)
+    else:
+        controllers, sim = _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy)
     info = {c: {"path": str(r.path)} for c, r in runs.items()}
     logs = {c: r.path / "metrics.jsonl" for c, r in runs.items() if r.path.is_dir()}
     return (
         controllers,
         dict(zip(names, zip(ref_paths, refs, strict=True), strict=True)),
-        {"runs": info, "logs": logs, "run_name": run_path.name},
+        {"runs": info, "logs": logs, "run_name": run_path.name, "sim": sim},
     )
 
 
-def _mjx_config(env_config, deploy):
-    """The env config with the deploy settings MJX has (latency of a step, gain errors)."""
+def _rollouts_in_mjx(args, runs, refs, ref_paths, names, baselines, deploy):
+    """The policies and PD replay in the MJX env of each run's config (with the deploy
+    settings MJX has: one step of latency, gain errors)."""
     from moim.config import apply_overrides
+    from moim.eval import controllers as C
+    from moim.eval.report import PD_REPLAY
+    from moim.sim.config import default_config
     from moim.sim.evaluate import mjx_overrides
 
-    if deploy is None:
-        return env_config
-    period = float(env_config.substeps) * float(env_config.physics_dt)
-    return apply_overrides(env_config, mjx_overrides(deploy, period))
+    deploy = deploy if deploy is not None else default_config()
+    envs = {}
+    for c, r in runs.items():
+        cfg = C.env_config(r, resample=args.resample)
+        period = float(cfg.substeps) * float(cfg.physics_dt)
+        cfg = apply_overrides(cfg, mjx_overrides(deploy, period))
+        envs[c] = C.make_env(r, cfg, refs, ref_paths)  # checks dt
+    controllers = {c: C.rollouts(envs[c], r.policy_fn, names, c) for c, r in runs.items()}
+    if PD_REPLAY in baselines:  # under the policy's own physics
+        env = envs[POLICY]
+        controllers[PD_REPLAY] = C.rollouts(env, C.replay_fn(env), names, PD_REPLAY)
+    return controllers, {"sim": "mjx", "deploy": deploy.to_dict()}
 
 
 def _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy):
-    """The policies and PD replay in MuJoCo C or PyBullet (:mod:`moim.sim.evaluate`)."""
+    """The policies (exported to a temporary folder) and PD replay in MuJoCo C or PyBullet
+    (:mod:`moim.sim.evaluate`)."""
     import tempfile
 
     from moim.eval.report import PD_REPLAY
@@ -360,7 +366,7 @@ def _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy):
     from moim.sim.evaluate import sim_rollouts
 
     with tempfile.TemporaryDirectory(prefix="moim-export-") as tmp:
-        controllers, sim_info = sim_rollouts(
+        return sim_rollouts(
             args.sim,
             {c: r.path for c, r in runs.items()},
             refs,
@@ -371,13 +377,6 @@ def _rollouts_in_sim(args, runs, refs, ref_paths, names, baselines, deploy):
             args.resample,
             replay=POLICY if PD_REPLAY in baselines else None,
         )
-    info = {c: {"path": str(r.path)} for c, r in runs.items()}
-    logs = {c: r.path / "metrics.jsonl" for c, r in runs.items() if r.path.is_dir()}
-    return (
-        controllers,
-        dict(zip(names, zip(ref_paths, refs, strict=True), strict=True)),
-        {"runs": info, "logs": logs, "run_name": runs[POLICY].path.name, "sim": sim_info},
-    )
 
 
 def rollouts_from_files(args) -> tuple[dict, dict, dict]:
@@ -638,9 +637,7 @@ def run(args: argparse.Namespace) -> int:
         },
         "runs": info.get("runs", {}),
         "deterministic": True,
-        "sim": info.get("sim", {"sim": "mjx", "deploy": deploy.to_dict()})
-        if not args.rollout
-        else None,
+        "sim": info.get("sim"),
     }
     report = build_report(
         controllers,
