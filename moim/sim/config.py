@@ -70,4 +70,3 @@ def validate(cfg: ConfigDict) -> None:
         )
     if not 0.0 < cfg.physics_dt <= 0.01:
         raise ConfigError(f"deploy.physics_dt must be in (0, 0.01] s, got {cfg.physics_dt}")
-

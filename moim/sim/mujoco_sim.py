@@ -6,39 +6,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from moim.robots.registry import RobotSpec
+from moim.sim.base import Simulator
 
 
-class MujocoSim:
-    """One arm; :mod:`moim.sim.rollout` drives it. Angles [rad], torques [N m]."""
+class MujocoSim(Simulator):
+    """One arm (:class:`moim.sim.base.Simulator`); :mod:`moim.sim.rollout` drives it."""
 
     name = "mujoco"
 
-    def __init__(
-        self,
-        spec: RobotSpec,
-        physics_dt: float,
-        kp_factor: np.ndarray | None = None,
-        kv_factor: np.ndarray | None = None,
-    ):
+    def _build(self) -> None:
         import mujoco
 
+        spec = self.spec
         self._mj = mujoco
-        self.spec = spec
         self.model = spec.load_model("robot")
-        self.model.opt.timestep = float(physics_dt)
-        self.physics_dt = float(physics_dt)
+        self.model.opt.timestep = self.physics_dt
         m = self.model
         self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in spec.joints])
         self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in spec.joints])
         self._act = np.array([m.actuator(a).id for a in spec.actuators])
-        j = spec.num_joints
-        kp = np.ones(j) if kp_factor is None else np.asarray(kp_factor, float)
-        kv = np.ones(j) if kv_factor is None else np.asarray(kv_factor, float)
         # position servos: force = kp (ctrl - q) - kv dq -> gainprm[0] = kp, biasprm = (0, -kp, -kv)
-        m.actuator_gainprm[self._act, 0] *= kp
-        m.actuator_biasprm[self._act, 1] *= kp
-        m.actuator_biasprm[self._act, 2] *= kv
+        m.actuator_gainprm[self._act, 0] *= self.kp_factor
+        m.actuator_biasprm[self._act, 1] *= self.kp_factor
+        m.actuator_biasprm[self._act, 2] *= self.kv_factor
         self.torque_limit = np.abs(m.actuator_forcerange[self._act]).max(axis=1)
         self.data = mujoco.MjData(m)
 
@@ -62,6 +52,3 @@ class MujocoSim:
     def torque(self) -> np.ndarray:
         """Servo torques [N m] of the last step."""
         return self.data.actuator_force[self._act].copy()
-
-    def close(self) -> None:
-        pass

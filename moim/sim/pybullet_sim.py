@@ -20,10 +20,13 @@ so the motor's gains are mapped from the MJCF servo (``servo``):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from moim.errors import InputError
 from moim.robots.registry import RobotSpec
+from moim.sim.base import Simulator
 
 URDF = "kuka_iiwa/model.urdf"  # in pybullet_data
 URDF_JOINTS = tuple(f"lbr_iiwa_joint_{i}" for i in range(1, 8))  # -> joint1..7 of the MJCF
@@ -32,19 +35,13 @@ GRAVITY = -9.81  # [m/s^2] along z
 SERVOS = ("pd", "position")
 
 
-class PybulletSim:
+class PybulletSim(Simulator):
     """One iiwa in its own PyBullet server (DIRECT, no GUI); see the module docstring."""
 
     name = "pybullet"
 
-    def __init__(
-        self,
-        spec: RobotSpec,
-        physics_dt: float,
-        kp_factor: np.ndarray | None = None,
-        kv_factor: np.ndarray | None = None,
-        servo: str = "pd",
-    ):
+    def __init__(self, spec: RobotSpec, *args: Any, servo: str = "pd", **kwargs: Any):
+        """:class:`moim.sim.base.Simulator`'s arguments, and ``servo`` ("pd" or "position")."""
         if servo not in SERVOS:
             from moim.errors import UnknownNameError
 
@@ -58,9 +55,8 @@ class PybulletSim:
         import pybullet
         import pybullet_data
 
+        super().__init__(spec, *args, **kwargs)
         self._p = pybullet
-        self.spec = spec
-        self.physics_dt = float(physics_dt)
         self._client = pybullet.connect(pybullet.DIRECT)
         c = self._client
         pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
@@ -86,13 +82,10 @@ class PybulletSim:
         act = np.array([m.actuator(a).id for a in spec.actuators])
         self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in spec.joints])
         self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in spec.joints])
-        self.kp = m.actuator_gainprm[act, 0] * (1.0 if kp_factor is None else np.asarray(kp_factor))
-        self.kv = -m.actuator_biasprm[act, 2] * (
-            1.0 if kv_factor is None else np.asarray(kv_factor)
-        )
+        self.kp = m.actuator_gainprm[act, 0] * self.kp_factor
+        self.kv = -m.actuator_biasprm[act, 2] * self.kv_factor
         self.servo = servo
         self.position_gain, self.velocity_gain = self._gains(np.zeros(spec.num_joints))
-        self.torque_limit = np.asarray(spec.torque_limits, float)
         self._forces = self.torque_limit.tolist()
         # the URDF's default velocity motors would brake the joints: off
         pybullet.setJointMotorControlArray(

@@ -21,9 +21,10 @@ from ml_collections import ConfigDict
 from moim.deploy import Controller
 from moim.motion.rollout import Rollout
 from moim.robots.registry import RobotSpec
+from moim.sim.base import Simulator
 
 
-def simulator_factory(name: str) -> Callable[..., Any]:
+def simulator_factory(name: str) -> type[Simulator]:
     """The simulator class of ``--sim`` ``name`` (mujoco or pybullet)."""
     if name == "mujoco":
         from moim.sim.mujoco_sim import MujocoSim
@@ -55,7 +56,7 @@ def substeps(period: float, physics_dt: float) -> tuple[int, float]:
 
 
 def run_episode(
-    controller: Controller, sim: Any, cfg: ConfigDict, start: int = 0
+    controller: Controller, sim: Simulator, cfg: ConfigDict, start: int = 0
 ) -> dict[str, np.ndarray]:
     """One closed-loop episode from reference frame ``start`` to the end: the arm starts on
     the reference there (at its velocity). Rows (steps, J) qpos, qvel, torque and (steps,)
@@ -91,7 +92,7 @@ def run_episode(
 
 def sim_rollout(
     controller: Controller,
-    sim: Any,
+    sim: Simulator,
     cfg: ConfigDict,
     ref_sites: np.ndarray,
     ref_links: np.ndarray,
