@@ -38,8 +38,11 @@ class Chain:
                 raise ValueError(f"kinematic chain: body {self.body_names[i]} has parent {p}")
         self.num_joints = int(chain["num_joints"])
         joints = [b.get("joint") or {} for b in bodies]
-        # the body's joint angle: column index of q, or num_joints (a column of zeros) if fixed
-        self._col = np.array([int(j.get("index", self.num_joints)) for j in joints])
+        # body angles = q @ select (J, B): the body's joint angle, 0 for a fixed body
+        self._select = np.zeros((self.num_joints, len(bodies)))
+        for i, j in enumerate(joints):
+            if j:
+                self._select[int(j["index"]), i] = 1.0
         rot0 = np.stack([_quat_to_matrix(b["quat"]) for b in bodies])
         self._pos0 = np.array([b["pos"] for b in bodies], np.float64)
         self._jpos = np.array([j.get("pos", (0.0, 0.0, 0.0)) for j in joints], np.float64)
@@ -58,25 +61,34 @@ class Chain:
         self._template[..., :3, 3] = self._pos0
         self.site_names = tuple(chain["sites"])
         self._site_body = np.array([int(chain["sites"][n]["body"]) for n in self.site_names])
-        self._site_pos = np.array([chain["sites"][n]["pos"] for n in self.site_names], float)
+        # homogeneous site points (S, 4, 1) in their bodies
+        points = [[*chain["sites"][n]["pos"], 1.0] for n in self.site_names]
+        self._site_point = np.array(points, np.float64)[..., None]
+        self._picks: dict[tuple[str, ...] | None, tuple[np.ndarray, np.ndarray]] = {}
 
     def sites(self, q: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
         """Site positions [m], base frame: q (J,) [rad] -> (S, 3), or (T, J) -> (T, S, 3), for
         ``names`` (default: every site of the chain, in its order)."""
         q = np.asarray(q, np.float64)
         single = q.ndim == 1
-        qs = q[None] if single else q
-        idx = slice(None) if names is None else [self.site_names.index(n) for n in names]
-        at = self._world(qs)[:, self._site_body[idx]]  # (T, S, 4, 4)
-        out = (at[..., :3, :3] @ self._site_pos[idx][..., None])[..., 0] + at[..., :3, 3]
+        key = None if names is None else tuple(names)
+        if key not in self._picks:  # (bodies, points) of these sites, once
+            idx = (
+                list(range(len(self.site_names)))
+                if key is None
+                else [self.site_names.index(n) for n in key]
+            )
+            self._picks[key] = (self._site_body[idx], self._site_point[idx])
+        bodies, points = self._picks[key]
+        out = (self._world(q[None] if single else q)[:, bodies] @ points)[..., :3, 0]
         return out[0] if single else out
 
     def _world(self, q: np.ndarray) -> np.ndarray:
         """(T, J) [rad] -> every body's pose in the base frame, (T, B, 4, 4) homogeneous."""
         t = q.shape[0]
-        angles = np.concatenate([q, np.zeros((t, 1))], axis=1)[:, self._col]  # (T, B)
+        angles = q @ self._select  # (T, B)
         s, c = np.sin(angles)[..., None, None], 1.0 - np.cos(angles)[..., None, None]
-        world = np.repeat(self._template, t, axis=0)  # local poses first, (T, B, 4, 4)
+        world = self._template.copy() if t == 1 else np.repeat(self._template, t, axis=0)
         world[..., :3, :3] = rot = self._a + s * self._b + c * self._c
         if self._anchored:  # a hinge turns about the axis through its anchor (body frame)
             world[..., :3, 3] += np.einsum("bij,bj->bi", self._a, self._jpos) - np.einsum(
