@@ -130,3 +130,28 @@ def test_deploy_config_checks_values():
         deploy_config(["pybullet_servo=stiff"])
     with pytest.raises(ConfigError, match="deploy.gain_error must be in"):
         deploy_config(["gain_error=1.5"])
+
+
+def test_pybullet_urdf_has_the_mjcf_kinematics():
+    """The URDF's link frames where the MJCF (converted from it) puts its link bodies: the
+    forward kinematics of PyBullet's joint angles are the MJCF's."""
+    import mujoco
+
+    sim = PybulletSim(SPEC, 0.001)
+    model = SPEC.load_model("robot")
+    data = mujoco.MjData(model)
+    bodies = [model.body(b).id for b in SPEC.link_bodies]
+    try:
+        for q in np.random.default_rng(4).uniform(*SPEC.joint_limits.T, size=(5, 7)):
+            sim.reset(q, np.zeros(7))
+            p = sim._p
+            states = p.getLinkStates(
+                sim._body, sim._joints, computeForwardKinematics=True,
+                physicsClientId=sim._client,
+            )  # fmt: skip
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            urdf = np.array([s[4] for s in states])  # the link frames' world positions
+            np.testing.assert_allclose(urdf, data.xpos[bodies], atol=1e-6)
+    finally:
+        sim.close()
