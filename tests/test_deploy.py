@@ -222,3 +222,21 @@ def test_study_normalisation_is_the_env_s(normalise):
         got = np.concatenate(raw)
         got = _zscore(got) if normalise == "whole" else got
     np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+def test_deploy_needs_no_jax_or_mujoco(exported):
+    """A control loop's process: loading and running the policy imports neither."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np; from moim.deploy import Controller, load_policy; "
+        f"p = load_policy({str(exported)!r}); c = Controller(p, np.zeros((5, 7))); c.reset(); "
+        "c.step(np.zeros(7), np.zeros(7)); "
+        "print(sorted(m for m in ('jax', 'mujoco', 'brax', 'scipy') if m in sys.modules))"
+    )
+    from moim.paths import REPO_ROOT
+
+    run = [sys.executable, "-c", code]
+    out = subprocess.run(run, capture_output=True, text=True, check=True, cwd=REPO_ROOT)
+    assert out.stdout.strip() == "[]"
