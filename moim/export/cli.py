@@ -153,6 +153,7 @@ def _export_trajectory(args: argparse.Namespace) -> int:
         "forced": bool(broken),
         "within_limits": not broken,
         "violations": broken,
+        "not_checked": [k for k in T.KINDS if k not in checks],
         "limits": T.checks_json(traj, checks),
     }
     files = T.write(args.out, traj, report)
@@ -166,6 +167,8 @@ def _export_trajectory(args: argparse.Namespace) -> int:
         )
     for line in T.margins_table(traj, checks):
         print(line)
+    for kind in report["not_checked"]:
+        print(f"{kind}: not checked ({spec.folder.name}/robot.json gives no {kind} limits)")
     for line in broken:
         print(f"moim export: written with --force, past a limit: {line}", file=sys.stderr)
     print("wrote " + ", ".join(str(f) for f in files))
