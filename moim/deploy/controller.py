@@ -147,7 +147,8 @@ class Controller:
         the action answered (the study's observation differences it)."""
         k = min(self._next, self.num_frames - 1)
         q_ref = self.q_ref[k]
-        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        # np.minimum/np.maximum: np.clip's Python wrapper costs ~10 us a call
+        action = np.minimum(np.maximum(np.asarray(action, np.float64), -1.0), 1.0)
         target = q_ref.copy()
         target[: self._na] = self._scale * action + (q_ref[: self._na] if self._residual else 0)
         prev = self._target
@@ -160,7 +161,7 @@ class Controller:
         self._obs_frame, self._frame, self._next = k, k, k + 1
         self._target, self._prev_q_ref, self._last_action = smoothed, q_ref.copy(), action
         self._steps += 1
-        return np.clip(smoothed, self._lo, self._hi)
+        return np.minimum(np.maximum(smoothed, self._lo), self._hi)
 
 
 def _zscore(x: np.ndarray) -> np.ndarray:
