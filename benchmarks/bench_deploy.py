@@ -117,6 +117,8 @@ def bench_table(args: argparse.Namespace) -> None:
     for sim in args.sims:
         conds = dict(CONDITIONS)
         conds.update({n: s for (s_, n), s in EXTRA.items() if s_ == sim})
+        if args.conditions:
+            conds = {n: s for n, s in conds.items() if n in args.conditions}
         for name, sets in conds.items():
             slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
             m = run_eval(args.run, sim, refs, args.out / f"{sim}_{slug}", sets)
@@ -161,6 +163,9 @@ def main() -> None:
     t.add_argument("--out", type=Path, default=ROOT / "out" / "bench_deploy")
     t.add_argument("--refs", type=Path, default=ROOT / "out" / "generalisation" / "refs")
     t.add_argument("--sims", nargs="+", default=["mjx", "mujoco", "pybullet"])
+    t.add_argument(
+        "--conditions", nargs="+", default=None, help="names of CONDITIONS/EXTRA to run (all)"
+    )
     args = p.parse_args()
     bench_step(args) if args.what == "step" else bench_table(args)
 

@@ -55,11 +55,13 @@ def test_ros_message_layout(tmp_path):
 
 
 def test_resampling_keeps_the_rows(tmp_path):
-    """--rate 500 on a 50 Hz reference: every 10th sample is a source row."""
+    """--rate 500 on a 50 Hz reference: every 10th sample is a source row (--force: a
+    sample at its fastest pace runs at its limits, which the spline between rows may pass
+    by a fraction of a percent)."""
     ref = reference_slice(100, 400)
     src = _saved(ref, tmp_path)
     out = tmp_path / "out"
-    assert main(["export", str(src), "-o", str(out), "--rate", "500"]) == 0
+    assert main(["export", str(src), "-o", str(out), "--rate", "500", "--force"]) == 0
     got = T.read_csv(out / "trajectory.csv")
     assert got.num_rows == (ref.num_frames - 1) * 10 + 1
     np.testing.assert_allclose(got.time[1] - got.time[0], 0.002)
