@@ -63,24 +63,28 @@ def bench_step(args: argparse.Namespace) -> None:
         ref = ReferenceMotion.load(SAMPLES_DIR / "seed" / "sample_video_reference_improved.npz")
         ctrl = Controller(policy, ref.qpos, ref.qvel)
         rng = np.random.default_rng(0)
-        n = min(args.steps, ref.num_frames - 2)
-        # measurements: the reference with tracking-sized errors (1 mrad, 10 mrad/s)
-        qs = ref.qpos[1 : n + 1] + 1e-3 * rng.standard_normal((n, ref.qpos.shape[1]))
-        dqs = ref.qvel[1 : n + 1] + 1e-2 * rng.standard_normal((n, ref.qpos.shape[1]))
+        n, rows = args.steps, ref.num_frames - 1
+        # measurements: the reference with tracking-sized errors (1 mrad, 10 mrad/s), the
+        # sample played again from its start whenever it ends
+        qs = ref.qpos[1:] + 1e-3 * rng.standard_normal((rows, ref.qpos.shape[1]))
+        dqs = ref.qvel[1:] + 1e-2 * rng.standard_normal((rows, ref.qpos.shape[1]))
         for k in range(200):  # warm-up: onnxruntime allocates on its first runs
-            ctrl.step(qs[k], dqs[k])
+            ctrl.step(qs[k % rows], dqs[k % rows])
         ctrl.reset()
         times = np.empty(n)
         for k in range(n):
+            if ctrl.done:
+                ctrl.reset()
+            i = k % rows
             t0 = time.perf_counter()
-            ctrl.step(qs[k], dqs[k])
+            ctrl.step(qs[i], dqs[i])
             times[k] = time.perf_counter() - t0
         obs_t = np.empty(2000)
         act_t = np.empty(2000)
         obs = ctrl.observation(qs[0], dqs[0])
         for k in range(2000):
             t0 = time.perf_counter()
-            ctrl.observation(qs[k], dqs[k])
+            ctrl.observation(qs[k % rows], dqs[k % rows])
             t1 = time.perf_counter()
             policy.act(obs)
             obs_t[k], act_t[k] = t1 - t0, time.perf_counter() - t1

@@ -36,6 +36,9 @@ class DeployedPolicy:
     std: np.ndarray  # (N,) float32
     chain: Chain
     session: Any = field(repr=False)  # onnxruntime.InferenceSession
+    _binding: Any = field(default=None, init=False, repr=False)
+    _x: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32), init=False, repr=False)
+    _y: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32), init=False, repr=False)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -65,13 +68,28 @@ class DeployedPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic action (A,) of one raw observation (N,): normalised as in
-        training, then the network (ONNX). Values in [-1, 1] for tanh policies."""
-        x = (np.asarray(obs, np.float32) - self.mean) / self.std
-        return self.session.run(None, {self._input: x[None]})[0][0]
+        training, then the network (ONNX). Values in [-1, 1] for tanh policies.
 
-    @property
-    def _input(self) -> str:
-        return self.meta["onnx"]["input"]
+        The network reads and writes two buffers bound to it once (onnxruntime's IO
+        binding: half the time of ``session.run`` for a network this small), so one
+        DeployedPolicy serves one control loop at a time."""
+        if self._binding is None:
+            import onnxruntime as ort
+
+            self._x = np.zeros((1, self.observation_size), np.float32)
+            self._y = np.zeros((1, self.action_size), np.float32)
+            binding = self.session.io_binding()
+            binding.bind_ortvalue_input(
+                self.meta["onnx"]["input"], ort.OrtValue.ortvalue_from_numpy(self._x)
+            )
+            binding.bind_ortvalue_output(
+                self.meta["onnx"]["output"], ort.OrtValue.ortvalue_from_numpy(self._y)
+            )
+            self._binding = binding
+        np.subtract(obs, self.mean, out=self._x[0], casting="unsafe")
+        np.divide(self._x[0], self.std, out=self._x[0])
+        self.session.run_with_iobinding(self._binding)
+        return self._y[0].copy()
 
 
 def load_policy(folder: str | Path, threads: int = 1) -> DeployedPolicy:
