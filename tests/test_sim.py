@@ -27,23 +27,35 @@ def policy(tmp_path_factory):
     return load_policy(export_policy(SHIPPED, tmp_path_factory.mktemp("sim") / "policy"))
 
 
-@pytest.mark.slow  # ~40 s: the MJX evaluation compiles its rollout
+@pytest.mark.slow  # ~60 s: the MJX evaluation compiles its rollout
 def test_mujoco_c_matches_the_mjx_rollout(tmp_path):
-    """Policy and PD replay on 6 s of the bundled sample (around its sharpest turn): MuJoCo
-    C at 1 kHz through moim.deploy gives the MJX rollout's end-effector errors within 20 %."""
-    ref = reference_slice(*sharpest_window(300)).save(tmp_path / "sample_slice.npz")
+    """Policy and PD replay on the bundled sample: MuJoCo C at 1 kHz through moim.deploy
+    gives the MJX rollout's end-effector errors within 20 %.
+
+    Both from the forward kinematics of the rollouts' joint angles: MJX's rollouts record the
+    site positions of the forward pass before their last physics step (4 ms before their
+    joint angles), which at the sample's pace reads the policy's error 23 % low (0.55 cm
+    against 0.72 cm from its joint angles, 2026-12-24)."""
+    from moim.envs.reference_bank import forward_kinematics
+    from moim.motion.rollout import Rollout
+
+    model = SPEC.load_model("mjx")
     errors = {}
     for sim in ("mjx", "mujoco"):
         out = tmp_path / sim
-        args = ["--reference", str(ref), "--out", str(out), "--no-video", "--sim", sim]
-        assert cli.main(args) == 0
+        assert cli.main(["--out", str(out), "--no-video", "--sim", sim]) == 0
         m = json.loads((out / "metrics.json").read_text())
         assert m["meta"]["sim"]["sim"] == sim
-        errors[sim] = {c: v["overall"]["delta_end_eff_m"] for c, v in m["controllers"].items()}
+        for controller in ("policy", "pd_replay"):
+            (file,) = (out / "rollouts" / controller).glob("*.npz")
+            r = Rollout.load(file)
+            sites, _ = forward_kinematics(model, SPEC, r.qpos)
+            ee = np.linalg.norm(sites[:, 3] - r.ref_site_pos[:, 3], axis=1).mean()
+            errors[sim, controller] = ee
     for controller in ("policy", "pd_replay"):
-        mjx, mj = errors["mjx"][controller], errors["mujoco"][controller]
+        mjx, mj = errors["mjx", controller], errors["mujoco", controller]
         assert abs(mj - mjx) <= 0.2 * mjx, (controller, mjx, mj)
-    assert errors["mujoco"]["policy"] < errors["mujoco"]["pd_replay"] / 2, errors
+    assert errors["mujoco", "policy"] < errors["mujoco", "pd_replay"] / 2, errors
 
 
 def test_latency_delays_the_targets_by_its_length(policy):
