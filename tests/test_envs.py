@@ -563,6 +563,13 @@ def test_rollout_compiles_once_per_policy(improved, monkeypatch):
     assert a.num_steps == 24
     c = ro.rollout(env, policy, reference_index=0)
     assert c.num_steps == 39
+    # recorded positions are those of the recorded joint angles (mjx.step leaves site_xpos
+    # at the start of its last physics step)
+    from moim.robots import get_robot
+    from moim.robots.kinematics import Kinematics
+
+    kin = Kinematics(get_robot(env.config.robot))
+    np.testing.assert_allclose(c.site_pos, kin.sites(c.qpos), atol=1e-5)
     assert ro._scan_fn(env, policy)._cache_size() == 1  # one program for both lengths
     # the same scan over the whole clip at once (a program of its own)
     state0 = env.reset_at(0, 0, jax.random.PRNGKey(0), noise=False)

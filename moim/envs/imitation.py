@@ -288,13 +288,19 @@ class ImitationEnv(Env):
 
     # --- what rollouts need -----------------------------------------------------------------
     def robot_state(self, data: mjx.Data) -> dict[str, jax.Array]:
-        """qpos, qvel (J,), torque (J,) [N m], site_pos (4, 3), link_pos (L, 3) [m]."""
+        """qpos, qvel (J,), torque (J,) [N m], site_pos (4, 3), link_pos (L, 3) [m].
+
+        Positions are the forward kinematics of the recorded ``qpos``: after ``mjx.step`` the
+        data's ``site_xpos`` and ``xpos`` are those of the last physics step's start, one
+        substep behind ``qpos`` (the env's reward and observation read those, consistently in
+        training and in ``moim.deploy``)."""
+        fresh = mjx.kinematics(self._mx, data)
         return {
             "qpos": data.qpos[self._qadr],
             "qvel": data.qvel[self._dadr],
             "torque": data.actuator_force[self._act],
-            "site_pos": data.site_xpos[self._sites],
-            "link_pos": data.xpos[self._links],
+            "site_pos": fresh.site_xpos[self._sites],
+            "link_pos": fresh.xpos[self._links],
         }
 
 
